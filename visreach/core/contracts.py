@@ -1,0 +1,95 @@
+"""The contract of each plugin kind: base classes that built-in and third-party plugins subclass.
+
+Every array is batched: B states at once, float64 unless a plugin documents otherwise. Each plugin
+is created once per worker process from its validated `Config` and a `System`, and closed at the end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, ClassVar, Mapping
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from .problem import Problem, Solution
+
+
+class NoConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+@dataclass(frozen=True)
+class System:
+    """What every plugin may know about the system being verified."""
+
+    states: tuple[str, ...]
+    controls: tuple[str, ...]
+    parameters: Mapping[str, float]
+    dynamics: Mapping[str, str]
+    spec_dir: Path
+    units: Mapping[str, str] = field(default_factory=dict)
+    depends_on: tuple[str, ...] = ()
+
+
+class Plugin:
+    name: ClassVar[str]
+    Config: ClassVar[type[BaseModel]] = NoConfig
+    version: ClassVar[str | None] = None
+
+    def __init__(self, config: BaseModel, system: System):
+        self.config = config
+        self.system = system
+
+    def close(self) -> None:
+        """Release what the plugin holds (renderers, files)."""
+
+
+class Dynamics(Plugin):
+    def f(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """states [B, n], controls [B, m] -> state derivatives [B, n]."""
+        raise NotImplementedError
+
+
+class Sensor(Plugin):
+    def observe(self, states: np.ndarray) -> np.ndarray:
+        """states [B, k] over `system.depends_on` -> observations [B, ...]; deterministic."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Action:
+    controls: np.ndarray
+    diagnostics: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+
+class Policy(Plugin):
+    diagnostics: ClassVar[tuple[str, ...]] = ()
+
+    def act(self, observations: np.ndarray, states: np.ndarray) -> Action:
+        """observations [B, ...] and true states [B, n] -> controls [B, m] and named diagnostics [B]."""
+        raise NotImplementedError
+
+
+Progress = Callable[[float], None]
+
+
+class Solver(Plugin):
+    def solve(self, problem: Problem, progress: Progress | None = None) -> Solution:
+        """Solve on the problem's grid; call progress(t) with the time reached so far."""
+        raise NotImplementedError
+
+
+KINDS: dict[str, type[Plugin]] = {
+    "dynamics": Dynamics,
+    "sensors": Sensor,
+    "policies": Policy,
+    "solvers": Solver,
+}
+
+
+def plugin_kind(kind: str) -> type[Plugin]:
+    return KINDS[kind]
+
+

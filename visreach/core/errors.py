@@ -1,0 +1,49 @@
+"""User errors (bad spec, bad input file, bad plugin) kept apart from internal bugs.
+
+The CLI prints a UserError as a plain message and exits 1; anything else is a bug and keeps its
+traceback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+class UserError(Exception):
+    """Something the user can fix: the message says what and where."""
+
+
+@dataclass(frozen=True)
+class Issue:
+    """One problem in a spec, located by dotted path and, where known, file and line."""
+
+    path: str
+    message: str
+    value: Any = None
+    file: Path | None = None
+    line: int | None = None
+    has_value: bool = False
+
+    def render(self) -> str:
+        where = f"{self.file}:{self.line}" if self.file and self.line else (str(self.file) if self.file else "")
+        head = f"{where}: {self.path}" if where else self.path
+        text = f"{head or '<spec>'}: {self.message}"
+        if self.has_value:
+            shown = repr(self.value)
+            if len(shown) > 80:
+                shown = shown[:77] + "..."
+            text += f" (got {shown})"
+        return text
+
+
+class SpecError(UserError):
+    """Every problem found in a spec, reported together."""
+
+    def __init__(self, issues: list[Issue]):
+        self.issues = list(issues)
+        n = len(self.issues)
+        lines = [f"{n} problem{'s' if n != 1 else ''} in the spec:"]
+        lines += [f"  - {issue.render()}" for issue in self.issues]
+        super().__init__("\n".join(lines))
