@@ -8,12 +8,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, ClassVar, Mapping
+from typing import Annotated, Callable, ClassVar, Mapping
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationInfo
 
 from .problem import Problem, Solution
+
+
+def _resolve_spec_path(value: Path, info: ValidationInfo) -> Path:
+    base = (info.context or {}).get("spec_dir")
+    value = Path(value).expanduser()
+    return value if value.is_absolute() or base is None else Path(base) / value
+
+
+SpecPath = Annotated[Path, AfterValidator(_resolve_spec_path)]
+"""A path in a plugin config: relative paths resolve against the spec's folder."""
 
 
 class NoConfig(BaseModel):
@@ -42,6 +52,10 @@ class Plugin:
         self.config = config
         self.system = system
 
+    @classmethod
+    def check(cls, config: BaseModel, system: System) -> None:
+        """Raise UserError if a valid config does not fit this system (called by `visreach validate`)."""
+
     def close(self) -> None:
         """Release what the plugin holds (renderers, files)."""
 
@@ -67,8 +81,16 @@ class Action:
 class Policy(Plugin):
     diagnostics: ClassVar[tuple[str, ...]] = ()
 
-    def act(self, observations: np.ndarray, states: np.ndarray) -> Action:
-        """observations [B, ...] and true states [B, n] -> controls [B, m] and named diagnostics [B]."""
+    def encode(self, observations: np.ndarray) -> np.ndarray:
+        """observations [B, ...] -> features [B, ...], computed once per rendered image; default: as is.
+
+        When the sensor depends on fewer states than the system has, each image serves many states,
+        and only the features are repeated for them.
+        """
+        return observations
+
+    def act(self, features: np.ndarray, states: np.ndarray) -> Action:
+        """features [B, ...] (from `encode`) and true states [B, n] -> controls [B, m] and diagnostics [B]."""
         raise NotImplementedError
 
 

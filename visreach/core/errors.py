@@ -27,7 +27,10 @@ class Issue:
     has_value: bool = False
 
     def render(self) -> str:
-        where = f"{self.file}:{self.line}" if self.file and self.line else (str(self.file) if self.file else "")
+        if self.file:
+            where = f"{self.file}:{self.line}" if self.line else str(self.file)
+        else:
+            where = f"line {self.line}" if self.line else ""
         head = f"{where}: {self.path}" if where else self.path
         text = f"{head or '<spec>'}: {self.message}"
         if self.has_value:

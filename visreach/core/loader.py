@@ -1,0 +1,418 @@
+"""Spec file -> validated, resolved variants, or every problem in it at once.
+
+Order matters for the messages: the version key first (a spec from another format would give
+nonsense errors), then the envelope, then each plugin's own config once the plugin is known,
+then what only makes sense once everything is typed (expressions, set definitions, grid size).
+"""
+
+from __future__ import annotations
+
+import copy
+import keyword
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from .contracts import System
+from .errors import Issue, SpecError, UserError
+from .expr import CONSTANTS, FUNCTIONS, BatchFunction, ExpressionError
+from .grid import Axis, Grid
+from .registry import Registration, Registry, get_registry
+from .source import Located, dotted, load_file, load_text
+from .spec import SPEC_VERSION, PluginRef, SensorRef, Spec, SystemSpec
+
+BASE_VARIANT = "nominal"
+# Bytes per solve-grid node while solving: value, field, level sets and scratch, in float64.
+BYTES_PER_NODE = 8 * 24
+
+
+@dataclass(frozen=True)
+class PluginChoice:
+    kind: str
+    registration: Registration
+    config: BaseModel
+    raw: Mapping[str, Any]
+
+    @property
+    def name(self) -> str:
+        return self.registration.name
+
+    def create(self, system: System):
+        return self.registration.cls(self.config, system)
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    spec: Spec
+    system: System
+    grid: Grid
+    sample_grid: Grid
+    dynamics: PluginChoice
+    sensor: PluginChoice
+    policy: PluginChoice
+    solver: PluginChoice
+    data: Mapping[str, Any]
+
+    @property
+    def plugins(self) -> dict[str, PluginChoice]:
+        return {"dynamics": self.dynamics, "sensor": self.sensor, "policy": self.policy, "solver": self.solver}
+
+
+@dataclass(frozen=True)
+class LoadedSpec:
+    file: Path | None
+    spec_dir: Path
+    variants: dict[str, Variant]
+    overrides: tuple[str, ...] = ()
+
+    @property
+    def base(self) -> Variant:
+        return self.variants[BASE_VARIANT]
+
+    @property
+    def name(self) -> str:
+        return self.base.spec.name
+
+
+@dataclass
+class _Collector:
+    located: Located
+    overridden: set[tuple] = field(default_factory=set)
+    issues: list[Issue] = field(default_factory=list)
+    seen: set[tuple[str, str]] = field(default_factory=set)
+
+    def add(self, path: tuple, message: str, value: Any = None, has_value: bool = False) -> None:
+        key = (dotted(path), message)
+        if key in self.seen:
+            return
+        self.seen.add(key)
+        if any(path[: len(o)] == o for o in self.overridden):
+            self.issues.append(Issue(dotted(path), message + " (set with --set)", value, None, None, has_value))
+            return
+        self.issues.append(Issue(dotted(path), message, value, self.located.file, self.located.line(path), has_value))
+
+
+def load_spec(path: Path | str, overrides: list[str] | tuple[str, ...] = (), registry: Registry | None = None) -> LoadedSpec:
+    path = Path(path)
+    return resolve(load_file(path), overrides, registry)
+
+
+def load_spec_text(text: str, spec_dir: Path, overrides=(), registry: Registry | None = None) -> LoadedSpec:
+    located = load_text(text, None)
+    return resolve(located, overrides, registry, spec_dir=spec_dir)
+
+
+def resolve(located: Located, overrides=(), registry: Registry | None = None, spec_dir: Path | None = None) -> LoadedSpec:
+    registry = registry or get_registry()
+    spec_dir = spec_dir or (located.file.parent.resolve() if located.file else Path.cwd())
+    out = _Collector(located)
+    data = located.data
+    if not isinstance(data, dict):
+        out.add((), "a spec must be a mapping of keys (visreach, name, system, ...)", data, True)
+        raise SpecError(out.issues)
+    _check_version(data, out)
+    data = copy.deepcopy(data)
+    for item in overrides:
+        _apply_override(data, item, out)
+    if out.issues:
+        raise SpecError(out.issues)
+
+    base_data = {k: v for k, v in data.items() if k != "variants"}
+    raw_variants = data.get("variants") or {}
+    if not isinstance(raw_variants, dict):
+        out.add(("variants",), "variants must be a mapping of name -> partial spec", raw_variants, True)
+        raw_variants = {}
+    variants: dict[str, Variant] = {}
+    base = _variant(BASE_VARIANT, data, (), {}, spec_dir, registry, out)
+    if base is not None:
+        variants[BASE_VARIANT] = base
+        for name, override in raw_variants.items():
+            prefix = ("variants", name)
+            if name == BASE_VARIANT:
+                out.add(prefix, f"{BASE_VARIANT!r} is the name of the spec's own system; pick another name")
+                continue
+            if not isinstance(override, dict):
+                out.add(prefix, "a variant must be a mapping (a partial spec merged over the main one)", override, True)
+                continue
+            bad = [k for k in override if k in ("visreach", "name", "variants")]
+            for k in bad:
+                out.add(prefix + (k,), f"a variant cannot change {k!r}")
+            if bad:
+                continue
+            merged = merge(base_data, override)
+            variant = _variant(name, merged, prefix, override, spec_dir, registry, out)
+            if variant is not None:
+                variants[name] = variant
+    if out.issues:
+        raise SpecError(out.issues)
+    return LoadedSpec(located.file, spec_dir, variants, tuple(overrides))
+
+
+def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """Deep-merge `override` over `base`. A plugin whose `type` changes takes only its own config."""
+    out = copy.deepcopy(dict(base))
+    for key, value in override.items():
+        current = out.get(key)
+        if isinstance(value, dict) and isinstance(current, dict):
+            if "type" in value and value.get("type") != current.get("type"):
+                out[key] = copy.deepcopy(value)
+            else:
+                out[key] = merge(current, value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _check_version(data: dict, out: _Collector) -> None:
+    if "visreach" not in data:
+        out.add((), f"the spec has no version key; add 'visreach: {SPEC_VERSION}' as its first line")
+        raise SpecError(out.issues)
+    version = data["visreach"]
+    if version != SPEC_VERSION or isinstance(version, bool):
+        out.add(("visreach",), f"this visreach reads spec format {SPEC_VERSION}; this spec says another", version, True)
+        raise SpecError(out.issues)
+
+
+def _apply_override(data: dict, item: str, out: _Collector) -> None:
+    if "=" not in item:
+        raise UserError(f"--set {item!r}: write it as KEY=VALUE, e.g. --set system.states.px.points=21")
+    key, _, text = item.partition("=")
+    parts = [p for p in key.strip().split(".")]
+    if not all(parts):
+        raise UserError(f"--set {item!r}: the key must be a dotted path such as analysis.horizon")
+    try:
+        value = yaml.safe_load(text) if text.strip() else ""
+    except yaml.YAMLError:
+        value = text
+    node = data
+    for part in parts[:-1]:
+        child = node.get(part) if isinstance(node, dict) else None
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise UserError(f"--set {item!r}: {part!r} is not a mapping in this spec")
+        node = child
+    node[parts[-1]] = value
+    out.overridden.add(tuple(parts))
+
+
+def _envelope_issues(exc: ValidationError, prefix: tuple, override: Mapping, out: _Collector) -> None:
+    for err in exc.errors(include_url=False):
+        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p in _UNION_TAGS))
+        msg = _message(err)
+        out.add(_where(loc, prefix, override), msg, err.get("input"), err["type"] not in ("missing",))
+
+
+# Pydantic names the branch of a union in its error locations; users never wrote those names.
+_UNION_TAGS = {"str", "float", "int", "PluginRef", "dict[str,union[str,float]]", "function-after[_ordered(), tuple[float, float]]"}
+
+
+def _message(err: dict) -> str:
+    kind = err["type"]
+    if kind == "missing":
+        return "this key is required"
+    if kind == "extra_forbidden":
+        return "unknown key (check its spelling; `visreach schema` lists every key)"
+    msg = err["msg"]
+    return msg[len("Value error, "):] if msg.startswith("Value error, ") else msg[0].lower() + msg[1:]
+
+
+def _where(loc: tuple, prefix: tuple, override: Mapping) -> tuple:
+    """Point at the variant's own text when it wrote the offending value, else at the main spec."""
+    if not prefix:
+        return loc
+    node: Any = override
+    for part in loc:
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and isinstance(part, int) and part < len(node):
+            node = node[part]
+        else:
+            return loc if node is override else prefix + loc
+    return prefix + loc
+
+
+def _variant(name, data, prefix, override, spec_dir, registry, out: _Collector) -> Variant | None:
+    before = len(out.issues)
+    where = lambda loc: _where(loc, prefix, override)  # noqa: E731
+    try:
+        spec = Spec.model_validate(data)
+    except ValidationError as exc:
+        _envelope_issues(exc, prefix, override, out)
+        spec = None
+    # Keep checking what did validate, so that one run shows every problem.
+    sysspec = spec.system if spec else _part(SystemSpec, data.get("system"))
+    if sysspec is None:
+        return None
+    system, grid, sample_grid, dyn_ref = _system(sysspec, spec, data, where, spec_dir, out)
+    refs = {
+        "dynamics": (dyn_ref, ("system", "dynamics")),
+        "sensors": (spec.sensor if spec else _part(SensorRef, data.get("sensor", {"type": "state"})), ("sensor",)),
+        "policies": (spec.policy if spec else _part(PluginRef, data.get("policy")), ("policy",)),
+        "solvers": (spec.analysis.solver if spec else _part(PluginRef, (data.get("analysis") or {}).get("solver", {"type": "levelset"})), ("analysis", "solver")),
+    }
+    choices = {}
+    if dyn_ref.type == "casadi" and set(system.dynamics) != set(system.states):
+        refs["dynamics"] = (None, None)  # already reported, state by state
+    for kind, (ref, path) in refs.items():
+        choices[kind] = _plugin(kind, ref, path, where, spec_dir, system, registry, out) if ref is not None else None
+    if spec is None:
+        return None
+    _check_sets(spec, system, where, out)
+    _check_slices(spec, grid, where, out)
+    if len(out.issues) > before or None in choices.values():
+        return None
+    raw = {"system": data.get("system"), "sensor": data.get("sensor"), "policy": data.get("policy")}
+    return Variant(name, spec, system, grid, sample_grid, choices["dynamics"], choices["sensors"],
+                   choices["policies"], choices["solvers"], raw)
+
+
+def _part(model: type[BaseModel], raw: Any):
+    try:
+        return model.model_validate(raw)
+    except ValidationError:
+        return None
+
+
+def _system(sysspec: SystemSpec, spec: Spec | None, data, where, spec_dir, out: _Collector):
+    states, controls = tuple(sysspec.states), tuple(sysspec.controls)
+    _check_names(sysspec, where, out)
+    if isinstance(sysspec.dynamics, PluginRef):
+        dyn_ref, expressions = sysspec.dynamics, {}
+    else:
+        dyn_ref, expressions = PluginRef(type="casadi"), {k: str(v) for k, v in sysspec.dynamics.items()}
+        for s in states:
+            if s not in expressions:
+                out.add(where(("system", "dynamics")), f"no dynamics for state {s!r} (write {s}: <expression>)")
+        for s in expressions:
+            if s not in states:
+                out.add(where(("system", "dynamics", s)), f"{s!r} is not a state (states: {', '.join(states)})")
+    sensor = spec.sensor if spec else _part(SensorRef, data.get("sensor", {"type": "state"}))
+    depends = tuple(sensor.depends_on) if sensor and sensor.depends_on is not None else states
+    for i, s in enumerate(depends):
+        if s not in states:
+            out.add(where(("sensor", "depends_on", i)), f"{s!r} is not a state (states: {', '.join(states)})")
+    if len(set(depends)) != len(depends):
+        out.add(where(("sensor", "depends_on")), "a state is listed twice")
+    depends = tuple(sorted(set(depends) & set(states), key=states.index))
+
+    axes = tuple(Axis(n, s.range[0], s.range[1], s.points, s.periodic, s.unit, s.label) for n, s in sysspec.states.items())
+    grid = Grid(axes)
+    sample_points = spec.analysis.sample_points if spec else {}
+    for n, p in sample_points.items():
+        if n not in states:
+            out.add(where(("analysis", "sample_points", n)), f"{n!r} is not a state")
+        elif p < 2:
+            out.add(where(("analysis", "sample_points", n)), "need at least 2 points", p, True)
+    sample_grid = Grid(tuple(a.with_points(max(int(sample_points.get(a.name, a.points)), 2)) for a in axes))
+    try:
+        grid.check_fits(BYTES_PER_NODE)
+    except UserError as exc:
+        out.add(where(("system", "states")), str(exc))
+    system = System(
+        states=states,
+        controls=controls,
+        parameters=dict(sysspec.parameters),
+        dynamics=expressions,
+        spec_dir=spec_dir,
+        units={n: s.unit for n, s in sysspec.states.items()},
+        depends_on=depends,
+    )
+    return system, grid, sample_grid, dyn_ref
+
+
+def _check_names(sysspec, where, out: _Collector) -> None:
+    seen: dict[str, str] = {}
+    for group in ("states", "controls", "parameters"):
+        for n in getattr(sysspec, group):
+            path = where(("system", group, n))
+            if not n.isidentifier() or keyword.iskeyword(n):
+                out.add(path, "names must be identifiers (letters, digits, _; not starting with a digit)", n, True)
+            elif n in FUNCTIONS or n in CONSTANTS:
+                out.add(path, f"{n!r} is the name of a built-in function or constant; pick another name")
+            elif n in seen:
+                out.add(path, f"{n!r} is already declared under system.{seen[n]}")
+            seen.setdefault(n, group)
+
+
+def _check_sets(spec: Spec, system: System, where, out: _Collector) -> None:
+    kind = spec.analysis.type
+    if kind in ("brt", "brs") and spec.failure is None:
+        out.add(where(("failure",)), f"analysis type {kind} needs a failure set, e.g. failure: abs(px) >= 10")
+    if kind == "brat" and spec.goal is None:
+        out.add(where(("goal",)), "analysis type brat needs a goal set, e.g. goal: (x-1)**2 + (y-2)**2 <= 0.3**2")
+    if kind != "brat" and (spec.goal is not None or spec.obstacles is not None):
+        out.add(where(("goal",) if spec.goal is not None else ("obstacles",)), f"goal and obstacles are for analysis type brat, not {kind}")
+    if kind == "brat" and spec.failure is not None:
+        out.add(where(("failure",)), "analysis type brat takes goal and obstacles, not failure")
+    for key, text in set_conditions(spec).items():
+        try:
+            BatchFunction([text], system.states, system.parameters, condition=True)
+        except ExpressionError as exc:
+            out.add(where(key), exc.problem, exc.text, True)
+
+
+def set_conditions(spec: Spec) -> dict[tuple, str]:
+    """Every set condition in the spec, keyed by its path."""
+    found: dict[tuple, str] = {}
+    for name in ("failure", "goal"):
+        if getattr(spec, name) is not None:
+            found[(name,)] = getattr(spec, name)
+    if isinstance(spec.obstacles, str):
+        found[("obstacles",)] = spec.obstacles
+    elif spec.obstacles:
+        for i, text in enumerate(spec.obstacles):
+            found[("obstacles", i)] = text
+    return found
+
+
+def _check_slices(spec: Spec, grid: Grid, where, out: _Collector) -> None:
+    for i, sl in enumerate(spec.report.slices):
+        path = ("report", "slices", i)
+        for j, a in enumerate(sl.axes):
+            if a not in grid.names:
+                out.add(where(path + ("axes", j)), f"{a!r} is not a state")
+        if sl.axes[0] == sl.axes[1]:
+            out.add(where(path + ("axes",)), "the two axes must be different states")
+        for n, v in sl.at.items():
+            if n not in grid.names:
+                out.add(where(path + ("at", n)), f"{n!r} is not a state")
+            elif n in sl.axes:
+                out.add(where(path + ("at", n)), f"{n!r} is already an axis of this slice")
+            else:
+                ax = grid.axis(n)
+                if not ax.lo <= v <= ax.hi:
+                    out.add(where(path + ("at", n)), f"outside the grid's range [{ax.lo:g}, {ax.hi:g}]", v, True)
+
+
+def _plugin(kind, ref: PluginRef, path, where, spec_dir, system, registry: Registry, out: _Collector):
+    try:
+        registration = registry.get(kind, ref.type)
+    except UserError as exc:
+        out.add(where(path + ("type",)), str(exc), ref.type, True)
+        return None
+    try:
+        config = registration.cls.Config.model_validate(ref.config, context={"spec_dir": spec_dir})
+    except ValidationError as exc:
+        for err in exc.errors(include_url=False):
+            out.add(where(path + ("config",) + tuple(err["loc"])), _message(err), err.get("input"), err["type"] != "missing")
+        return None
+    try:
+        registration.cls.check(config, system)
+    except ExpressionError as exc:
+        loc = tuple(exc.where.split(".")) if exc.where else path + ("config",)
+        out.add(where(loc), exc.problem, exc.text, True)
+        return None
+    except UserError as exc:
+        message = str(exc)
+        loc = path + ("config",)
+        head, sep, rest = message.partition(": ")
+        if sep and head.replace(".", "").replace("_", "").isalnum() and "." in head:
+            loc, message = tuple(head.split(".")), rest  # the plugin named the place itself
+        out.add(where(loc), message)
+        return None
+    return PluginChoice(kind, registration, config, dict(ref.config))

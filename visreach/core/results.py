@@ -1,0 +1,112 @@
+"""The run's outputs: results.h5 (documented in docs/results.md), summary.json and slice figures.
+
+Every file is written under a temporary name and renamed into place, so a half-written output is
+never left under its final name.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .. import __version__
+from .loader import LoadedSpec
+
+RESULTS_FORMAT = 1
+
+
+def atomic_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+
+
+def write_results(loaded: LoadedSpec, results: list, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    _write_h5(loaded, results, out / "results.h5")
+    summary = summarize(loaded, results)
+    tmp = atomic_path(out / "summary.json")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    tmp.replace(out / "summary.json")
+    from .figures import slice_figures
+
+    slice_figures(loaded, results, out / "slices")
+
+
+def _write_h5(loaded: LoadedSpec, results: list, path: Path) -> None:
+    tmp = atomic_path(path)
+    with h5py.File(tmp, "w") as fh:
+        fh.attrs["format"] = RESULTS_FORMAT
+        fh.attrs["spec_name"] = loaded.name
+        fh.attrs["visreach_version"] = __version__
+        fh.attrs["variants"] = json.dumps([r.variant.name for r in results])
+        for r in results:
+            g = fh.create_group(r.variant.name)
+            v = r.variant
+            for a in v.grid.axes:
+                ds = g.create_dataset(f"grid/{a.name}", data=a.nodes)
+                ds.attrs.update(unit=a.unit, label=a.label, periodic=a.periodic)
+            for a in v.sample_grid.axes:
+                g.create_dataset(f"sample_grid/{a.name}", data=a.nodes)
+            opts = dict(compression="gzip", compression_opts=1, shuffle=True)
+            g.create_dataset("value", data=r.solution.value, **opts)
+            g.create_dataset("tube", data=r.failing, **opts)
+            g.create_dataset("target", data=r.target.astype(np.float32), **opts)
+            if r.obstacle is not None:
+                g.create_dataset("obstacle", data=r.obstacle.astype(np.float32), **opts)
+            g.create_dataset("controls", data=r.sampled["controls"], **opts)
+            g["controls"].attrs["names"] = json.dumps(list(v.system.controls))
+            g.create_dataset("field", data=r.sampled["field"].astype(np.float32), **opts)
+            for key, values in r.sampled.items():
+                if key.startswith("diagnostics/"):
+                    g.create_dataset(key, data=values, **opts)
+            for t, snap in sorted(r.solution.snapshots.items()):
+                ds = g.create_dataset(f"snapshots/{len(g.get('snapshots', {}))}", data=snap, **opts)
+                ds.attrs["time"] = t
+            g.attrs.update(
+                mode=v.spec.analysis.type, horizon=v.spec.analysis.horizon, time_reached=r.solution.time,
+                steps=r.solution.steps, stop_reason=r.solution.stop_reason, volume_fraction=r.volume_fraction,
+                states=json.dumps(list(v.system.states)),
+            )
+    tmp.replace(path)
+
+
+def summarize(loaded: LoadedSpec, results: list) -> dict:
+    variants = {}
+    for r in results:
+        v = r.variant
+        variants[v.name] = {
+            "analysis": v.spec.analysis.type,
+            "horizon": v.spec.analysis.horizon,
+            "plugins": {k: {"name": c.name, "version": c.registration.version, "source": c.registration.source,
+                            "config": c.config.model_dump(mode="json")} for k, c in v.plugins.items()},
+            "grid": {a.name: {"range": [a.lo, a.hi], "points": a.points, "periodic": a.periodic, "unit": a.unit}
+                     for a in v.grid.axes},
+            "sample_grid": {a.name: a.points for a in v.sample_grid.axes},
+            "tube_volume_fraction": r.volume_fraction,
+            "tube_cells": int(r.failing.sum()),
+            "solver": {"stop_reason": r.solution.stop_reason, "time_reached": r.solution.time,
+                       "steps": r.solution.steps, **{k: _plain(x) for k, x in r.solution.info.items()}},
+            "timings_s": {k: round(x, 3) for k, x in r.timings.items()},
+            "field_reused": r.reused_field,
+            "field_store": str(r.store_path) if r.store_path else None,
+        }
+    return {
+        "spec": loaded.name,
+        "spec_file": str(loaded.file) if loaded.file else None,
+        "overrides": list(loaded.overrides),
+        "visreach_version": __version__,
+        "python": platform.python_version(),
+        "variants": variants,
+    }
+
+
+def _plain(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, (str, int, float, bool)) or x is None:
+        return x
+    return str(x)

@@ -1,0 +1,44 @@
+"""JSON Schema of the spec with every registered plugin's config in place, for YAML editors."""
+
+from __future__ import annotations
+
+from .registry import Registry, get_registry
+from .spec import Spec
+
+TEMPLATE = "#/$defs/{model}"
+
+
+def _choices(kind: str, registry: Registry, defs: dict, extra: dict | None = None) -> dict:
+    options = []
+    for name in registry.names(kind):
+        cls = registry.get(kind, name).cls
+        config = cls.Config.model_json_schema(ref_template=TEMPLATE)
+        defs.update(config.pop("$defs", {}))
+        properties = {"type": {"const": name}, "config": config}
+        properties.update(extra or {})
+        options.append({"type": "object", "title": name, "properties": properties, "required": ["type"],
+                        "additionalProperties": False, "description": (cls.__doc__ or "").strip().split("\n")[0]})
+    return {"anyOf": options}
+
+
+def spec_schema(registry: Registry | None = None) -> dict:
+    registry = registry or get_registry()
+    schema = Spec.model_json_schema(ref_template=TEMPLATE)
+    defs = schema.setdefault("$defs", {})
+    depends = defs["SensorRef"]["properties"]["depends_on"]
+    defs["SensorChoice"] = _choices("sensors", registry, defs, {"depends_on": depends})
+    defs["PolicyChoice"] = _choices("policies", registry, defs)
+    defs["SolverChoice"] = _choices("solvers", registry, defs)
+    defs["DynamicsChoice"] = _choices("dynamics", registry, defs)
+    props = schema["properties"]
+    props["sensor"] = {"$ref": "#/$defs/SensorChoice", "description": props["sensor"].get("description", "")}
+    props["policy"] = {"$ref": "#/$defs/PolicyChoice", "description": props["policy"].get("description", "")}
+    solver = defs["AnalysisSpec"]["properties"]["solver"]
+    defs["AnalysisSpec"]["properties"]["solver"] = {"$ref": "#/$defs/SolverChoice", "description": solver.get("description", "")}
+    dyn = defs["SystemSpec"]["properties"]["dynamics"]
+    for option in dyn.get("anyOf", []):
+        if option.get("$ref") == "#/$defs/PluginRef":
+            option["$ref"] = "#/$defs/DynamicsChoice"
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "visreach spec"
+    return schema

@@ -1,0 +1,126 @@
+"""The spec's envelope: pydantic models of everything but the plugins' own configs.
+
+Plugin configs stay plain mappings here; the loader validates each against its plugin's `Config`
+in a second pass, once the plugin is known.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+SPEC_VERSION = 1
+
+
+class Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class StateSpec(Model):
+    range: tuple[float, float] = Field(description="Lower and upper bound of the grid along this state.")
+    points: int = Field(ge=2, le=100_000, description="Number of grid nodes along this state.")
+    periodic: bool = Field(False, description="Wrap around (angles); the upper bound is then identified with the lower.")
+    unit: str = Field("", description="Unit shown on axes, e.g. m or deg.")
+    label: str = Field("", description="Human-readable name shown on axes.")
+
+    @field_validator("range")
+    @classmethod
+    def _ordered(cls, value: tuple[float, float]) -> tuple[float, float]:
+        lo, hi = value
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError("the range must be finite")
+        if not lo < hi:
+            raise ValueError("the range must be [low, high] with low < high")
+        return value
+
+
+class ControlSpec(Model):
+    unit: str = Field("", description="Unit of the control.")
+    label: str = Field("", description="Human-readable name.")
+
+
+class PluginRef(Model):
+    type: str = Field(description="The plugin's registered name (see `visreach plugins`).")
+    config: dict[str, Any] = Field(default_factory=dict, description="The plugin's own settings.")
+
+
+class SensorRef(PluginRef):
+    depends_on: list[str] | None = Field(
+        None, description="States the observation depends on; each distinct value is rendered once. Default: all."
+    )
+
+
+class SystemSpec(Model):
+    states: dict[str, StateSpec] = Field(min_length=1, description="State dimensions, in order, with their grid.")
+    controls: dict[str, ControlSpec] = Field(default_factory=dict, description="Control inputs, in order.")
+    parameters: dict[str, float] = Field(default_factory=dict, description="Named constants usable in expressions.")
+    dynamics: dict[str, str | float] | PluginRef = Field(
+        description="Either one expression per state (x' = ...), compiled with CasADi, or a dynamics plugin {type, config}."
+    )
+
+    @field_validator("parameters")
+    @classmethod
+    def _finite(cls, value: dict[str, float]) -> dict[str, float]:
+        bad = [k for k, v in value.items() if not math.isfinite(v)]
+        if bad:
+            raise ValueError(f"parameters must be finite numbers: {', '.join(bad)}")
+        return value
+
+
+class SliceSpec(Model):
+    axes: tuple[str, str] = Field(description="The two states on the plot's x and y axes.")
+    at: dict[str, float] = Field(default_factory=dict, description="Values of the other states (nearest grid node).")
+
+
+class AnalysisSpec(Model):
+    type: Literal["brt", "brs", "brat"] = Field(
+        description="brt: states that reach the failure set within the horizon; brs: states that are in it exactly "
+        "at the horizon; brat: states that reach the goal while avoiding the obstacles."
+    )
+    horizon: float = Field(gt=0, description="Time horizon, in the dynamics' time unit (s).")
+    solver: PluginRef = Field(default_factory=lambda: PluginRef(type="levelset"), description="The solver plugin.")
+    sample_points: dict[str, int] = Field(
+        default_factory=dict,
+        description="Sample the field on a coarser grid (points per state) and interpolate onto the solve grid.",
+    )
+    output_times: list[float] = Field(default_factory=list, description="Times at which to keep value snapshots.")
+    batch_size: int = Field(4096, ge=1, le=1_000_000, description="States per sampling batch.")
+
+    @field_validator("horizon")
+    @classmethod
+    def _finite_horizon(cls, value: float) -> float:
+        if not math.isfinite(value):
+            raise ValueError("the horizon must be a finite number of seconds")
+        return value
+
+
+class ReportSpec(Model):
+    slices: list[SliceSpec] = Field(default_factory=list, description="Planes on which to draw the tube.")
+
+
+class Spec(Model):
+    visreach: Literal[1] = Field(description="Spec format version.")
+    name: str = Field(description="Run name (letters, digits, - _ .); the default output folder is runs/NAME.")
+    description: str = Field("", description="Free text.")
+    system: SystemSpec
+    sensor: SensorRef = Field(default_factory=lambda: SensorRef(type="state"), description="What the controller observes.")
+    policy: PluginRef = Field(description="The controller: observation (and state) -> control.")
+    failure: str | None = Field(None, description="Failure set as a condition, e.g. 'abs(px) >= 10' (brt, brs).")
+    goal: str | None = Field(None, description="Goal set as a condition (brat).")
+    obstacles: str | list[str] | None = Field(None, description="Obstacle set(s) as conditions (brat); their union.")
+    analysis: AnalysisSpec
+    report: ReportSpec = Field(default_factory=ReportSpec)
+    variants: dict[str, dict[str, Any]] = Field(
+        default_factory=dict,
+        description="Other versions of the system solved beside this one, each a partial spec merged over it.",
+    )
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, value: str) -> str:
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", value):
+            raise ValueError("a name may hold only letters, digits, '-', '_' and '.', and start with a letter or digit")
+        return value
