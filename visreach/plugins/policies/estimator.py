@@ -1,0 +1,451 @@
+"""Estimator policies: a torch network estimates named quantities from the observation, then a
+state-feedback law, written as spec expressions over those estimates, gives the controls.
+
+`torch-estimator` runs a user's TorchScript network (saved with `torch.jit.save`), so a user plugs
+in a network without writing Python. Built-in architectures (e.g. `tiny-taxinet`) subclass
+`EstimatorPolicy` and supply their own network and preprocessing.
+
+The estimates are returned as diagnostics (one value per state), for error heat maps.
+"""
+
+from __future__ import annotations
+
+import logging
+import pickle
+import re
+import warnings
+from pathlib import Path
+from typing import Callable, ClassVar, Literal, Mapping, Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from pydantic import BaseModel, ConfigDict, Field
+
+from visreach.core.contracts import Action, Policy, System
+from visreach.core.errors import UserError
+from visreach.core.expr import BatchFunction, ExpressionError
+from visreach.core.hookspecs import hookimpl
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+# ---------------------------------------------------------------------------------------------
+# Preprocessing: observations (numpy, as the sensor gives them) -> float32 network input tensor.
+# ---------------------------------------------------------------------------------------------
+
+Crop = tuple[int, int, int, int]
+
+# ITU-R 601-2 luma, as PIL's convert("L").
+LUMA = (0.299, 0.587, 0.114)
+
+TINY_TAXINET_SIZE = (256, 128)  # (width, height) after resizing
+TINY_TAXINET_BLOCK = 16  # block side, pixels
+TINY_TAXINET_BRIGHTEST = 16  # pixels averaged per block
+
+
+def _as_images(observations: np.ndarray | torch.Tensor, what: str) -> torch.Tensor:
+    """[B, H, W, C] uint8 (0..255) or float (0..1) images -> float32 tensor [B, C, H, W] in 0..1."""
+    x = torch.as_tensor(np.asarray(observations)) if not isinstance(observations, torch.Tensor) else observations
+    if x.ndim == 3:  # [B, H, W] grayscale
+        x = x.unsqueeze(-1)
+    if x.ndim != 4 or x.shape[-1] not in (1, 3, 4):
+        raise UserError(
+            f"{what}: expected images [B, H, W, 3] (or 1 or 4 channels), got an array of shape {tuple(x.shape)}"
+        )
+    if x.dtype == torch.uint8:
+        x = x.to(torch.float32) / 255.0
+    else:
+        x = x.to(torch.float32)
+    return x.permute(0, 3, 1, 2)
+
+
+def _crop(x: torch.Tensor, crop: Crop | None, what: str) -> torch.Tensor:
+    """Crop [B, C, H, W] to the box (left, top, right, bottom), in pixels, right/bottom exclusive."""
+    if crop is None:
+        return x
+    left, top, right, bottom = crop
+    h, w = x.shape[-2:]
+    if not (0 <= left < right <= w and 0 <= top < bottom <= h):
+        raise UserError(
+            f"{what}: the crop box (left, top, right, bottom) = {tuple(crop)} does not fit in the "
+            f"{w}x{h} (width x height) image"
+        )
+    return x[..., top:bottom, left:right]
+
+
+def _grayscale(x: torch.Tensor) -> torch.Tensor:
+    """[B, C, H, W] -> [B, H, W]; RGB(A) by luma, one channel as is."""
+    if x.shape[1] == 1:
+        return x[:, 0]
+    r, g, b = x[:, 0], x[:, 1], x[:, 2]
+    return LUMA[0] * r + LUMA[1] * g + LUMA[2] * b
+
+
+def _resize(gray: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """[B, H, W] -> [B, height, width], bilinear with antialiasing (as PIL's BILINEAR resize)."""
+    width, height = size
+    if gray.shape[-2:] == (height, width):
+        return gray
+    return F.interpolate(
+        gray.unsqueeze(1), size=(height, width), mode="bilinear", align_corners=False, antialias=True
+    )[:, 0]
+
+
+def tiny_taxinet_features(
+    observations: np.ndarray | torch.Tensor, crop: Crop | None = None, what: str = "tiny-taxinet"
+) -> torch.Tensor:
+    """TinyTaxiNet preprocessing: images [B, H, W, 3] -> features [B, 128] (float32).
+
+    Grayscale, crop, resize to 256x128 (width x height), each 16x16 block reduced to the mean of its
+    16 brightest pixels (an 8x16 image), re-centred to mean 0.5 per image, clipped to [0, 1],
+    flattened row by row.
+    """
+    x = _as_images(observations, what)
+    x = _crop(x, crop, what)
+    gray = _resize(_grayscale(x), TINY_TAXINET_SIZE)  # [B, 128, 256]
+    b = gray.shape[0]
+    k = TINY_TAXINET_BLOCK
+    rows, cols = TINY_TAXINET_SIZE[1] // k, TINY_TAXINET_SIZE[0] // k  # 8, 16
+    blocks = gray.reshape(b, rows, k, cols, k).permute(0, 1, 3, 2, 4).reshape(b, rows, cols, k * k)
+    small = blocks.topk(TINY_TAXINET_BRIGHTEST, dim=-1).values.mean(dim=-1)  # [B, 8, 16]
+    small = small - small.mean(dim=(1, 2), keepdim=True) + 0.5
+    return small.clamp(0.0, 1.0).reshape(b, rows * cols)
+
+
+def _none(observations, crop, what):
+    x = observations if isinstance(observations, torch.Tensor) else torch.as_tensor(np.asarray(observations))
+    return x.to(torch.float32)
+
+
+def _image(observations, crop, what):
+    return _crop(_as_images(observations, what), crop, what).contiguous()
+
+
+Preprocess = Callable[[np.ndarray, "Crop | None", str], torch.Tensor]
+
+PREPROCESSORS: dict[str, Preprocess] = {
+    # the observation as float32, unchanged
+    "none": _none,
+    # images [B, H, W, C] (uint8 0..255 or float 0..1) -> float32 [B, C, H, W] in 0..1, cropped
+    "image": _image,
+    # TinyTaxiNet: grayscale, crop, 256x128, 16x16 blocks -> mean of 16 brightest, mean 0.5 -> [B, 128]
+    "tiny-taxinet": tiny_taxinet_features,
+}
+PreprocessName = Literal["none", "image", "tiny-taxinet"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Files
+# ---------------------------------------------------------------------------------------------
+
+
+def resolve_path(path: str | Path, system: System) -> Path:
+    p = Path(path).expanduser()
+    return p if p.is_absolute() else Path(system.spec_dir) / p
+
+
+def _existing_file(path: Path, what: str) -> Path:
+    if not path.exists():
+        raise UserError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise UserError(f"{what} {path} is not a file")
+    return path
+
+
+def _device(name: str) -> torch.device:
+    try:
+        device = torch.device(name)
+        torch.empty(0, device=device)
+    except (RuntimeError, AssertionError, ValueError) as exc:
+        raise UserError(f"the torch device {name!r} is not usable here: {exc}") from None
+    return device
+
+
+def load_model(path: Path, device: torch.device) -> torch.nn.Module:
+    """A user's network from `path`: TorchScript (torch.jit.save), or an exported program
+    (torch.export.save, a `.pt2` file, exported with a dynamic batch dimension). Every failure is a
+    UserError naming the file."""
+    _existing_file(path, "the model file")
+    if path.suffix == ".pt2":
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                logging.getLogger("torch.export").disabled = True
+                try:
+                    program = torch.export.load(str(path))
+                finally:
+                    logging.getLogger("torch.export").disabled = False
+            return program.module().to(device)
+        except Exception as exc:
+            raise UserError(
+                f"the model file {path} is not an exported program ({_first_line(exc)}); save one with "
+                "torch.export.save(torch.export.export(net, (example,), dynamic_shapes=...), path)"
+            ) from None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch 2.13 marks TorchScript deprecated; it still loads
+            model = torch.jit.load(str(path), map_location=device)
+    except Exception as exc:  # torch raises RuntimeError, ValueError, zip errors, ... for bad files
+        raise UserError(
+            f"the model file {path} is not a TorchScript network ({_first_line(exc)}); save one with "
+            "torch.jit.save(torch.jit.script(net), path), or an exported program as a .pt2 file "
+            "(a state_dict needs a built-in architecture, such as the tiny-taxinet policy's)"
+        ) from None
+    model.eval()
+    return model
+
+
+def _first_line(exc: Exception, limit: int = 160) -> str:
+    text = str(exc).strip()
+    first = text.splitlines()[0] if text else ""
+    if len(first) > limit:
+        first = first[: limit - 3] + "..."
+    return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+
+
+def load_state_dict(path: Path, module: torch.nn.Module, what: str = "the weights file") -> torch.nn.Module:
+    """Load a state_dict file (torch.save(net.state_dict())) into `module`, with weights_only=True.
+
+    A missing, corrupt or mismatched file (other keys, other shapes, not a state_dict, non-finite
+    values) is a UserError that names the file and what is wrong.
+    """
+    _existing_file(path, what)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. torch's note on foreign pickle protocols
+            state = torch.load(str(path), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise UserError(
+            f"{what} {path} cannot be read as torch weights: it holds objects other than tensors, "
+            "which are refused (weights are read with weights_only=True, so a weights file can run no "
+            "code); save a plain state_dict with torch.save(net.state_dict(), path)"
+        ) from None
+    except Exception as exc:  # RuntimeError, EOFError, IndexError, zipfile errors, ...
+        raise UserError(
+            f"{what} {path} cannot be read as torch weights: it is corrupt or was not written by "
+            f"torch.save ({_first_line(exc)}); it must be a state_dict saved with torch.save(net.state_dict(), path)"
+        ) from None
+    if isinstance(state, Mapping) and "state_dict" in state and isinstance(state["state_dict"], Mapping):
+        state = state["state_dict"]
+    if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise UserError(
+            f"{what} {path} holds a {type(state).__name__}, not a state_dict (a mapping of names to "
+            "tensors saved with torch.save(net.state_dict(), path))"
+        )
+    expected = module.state_dict()
+    missing = [k for k in expected if k not in state]
+    unexpected = [k for k in state if k not in expected]
+    problems = []
+    if missing:
+        problems.append("missing " + ", ".join(missing))
+    if unexpected:
+        problems.append("unexpected " + ", ".join(map(str, unexpected)))
+    for k, v in expected.items():
+        if k in state and tuple(state[k].shape) != tuple(v.shape):
+            problems.append(f"{k} has shape {list(state[k].shape)}, expected {list(v.shape)}")
+    if problems:
+        raise UserError(
+            f"{what} {path} does not match the {type(module).__name__} architecture: " + "; ".join(problems)
+        )
+    bad = [k for k in expected if state[k].is_floating_point() and not torch.isfinite(state[k]).all()]
+    if bad:
+        raise UserError(f"{what} {path} has non-finite values (NaN or inf) in " + ", ".join(bad))
+    module.load_state_dict({k: state[k].to(expected[k].dtype) for k in expected})
+    module.eval()
+    return module
+
+
+# ---------------------------------------------------------------------------------------------
+# Policies
+# ---------------------------------------------------------------------------------------------
+
+
+class _Base(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    crop: Crop | None = Field(
+        None,
+        description="crop box (left, top, right, bottom) in pixels of the sensor image, right/bottom "
+        "exclusive; applied before resizing (image and tiny-taxinet preprocessing). Default: the whole image",
+    )
+    batch_size: int = Field(4096, gt=0, description="observations run through the network at once")
+    device: str = Field("cpu", description="torch device, e.g. cpu or cuda:0")
+    threads: int | None = Field(
+        None, gt=0, description="torch intra-op threads in this process (torch.set_num_threads); default: leave as is"
+    )
+
+
+class EstimatorPolicy(Policy):
+    """Network estimates from observations, then controls = law(estimates, states, parameters).
+
+    Subclasses set up `self.network` (a callable torch module), `self.preprocess_name`,
+    `self.estimates` and call `self._setup_law(law)`.
+    """
+
+    diagnostics: ClassVar[tuple[str, ...]] = ()
+
+    def _setup(
+        self,
+        network: torch.nn.Module,
+        preprocess: str,
+        estimates: Sequence[str],
+        law: Mapping[str, object],
+        source: str,
+    ) -> None:
+        cfg = self.config
+        if getattr(cfg, "threads", None):
+            torch.set_num_threads(int(cfg.threads))
+        self.device = _device(cfg.device)
+        self.network = network.to(self.device)
+        try:
+            self.network.eval()
+        except NotImplementedError:  # exported programs' modules have no train/eval modes
+            pass
+        self.source = source  # what to name in errors: the model or weights file
+        self.preprocess_name = preprocess
+        self.preprocess = PREPROCESSORS[preprocess]
+        if preprocess == "none" and cfg.crop is not None:
+            raise UserError(f"{self.name}: crop needs an image preprocessing (image or tiny-taxinet), not 'none'")
+        self.crop = tuple(cfg.crop) if cfg.crop is not None else None
+        self.estimates = tuple(estimates)
+        # Instance attribute: the estimate names are this policy's diagnostics.
+        self.diagnostics = self.estimates
+        self._setup_law(law)
+
+    def _setup_law(self, law: Mapping[str, object]) -> None:
+        system = self.system
+        estimates = self.estimates
+        for e in estimates:
+            if not _NAME.match(e):
+                raise UserError(f"{self.name}: the estimate name {e!r} is not a valid name")
+        if len(set(estimates)) != len(estimates):
+            raise UserError(f"{self.name}: the estimate names {list(estimates)} repeat a name")
+        for e in estimates:
+            if e in system.states:
+                raise UserError(
+                    f"{self.name}: the estimate {e!r} has the name of a state; name estimates apart from "
+                    f"the states ({', '.join(system.states)}) so the law can tell them apart"
+                )
+            if e in system.parameters:
+                raise UserError(f"{self.name}: the estimate {e!r} has the name of a parameter")
+        unknown = [c for c in law if c not in system.controls]
+        if unknown:
+            raise UserError(
+                f"{self.name}: law: {', '.join(map(repr, unknown))} "
+                f"{'is not a control' if len(unknown) == 1 else 'are not controls'} of the system "
+                f"(controls: {', '.join(system.controls) or 'none'})"
+            )
+        missing = [c for c in system.controls if c not in law]
+        if missing:
+            raise UserError(
+                f"{self.name}: law: no expression for the control{'s' if len(missing) > 1 else ''} "
+                f"{', '.join(map(repr, missing))} (the law needs one expression per control: "
+                f"{', '.join(system.controls)})"
+            )
+        ordered = {c: law[c] for c in system.controls}
+        try:
+            self.law = BatchFunction(
+                ordered,
+                inputs=list(estimates) + list(system.states),
+                parameters=system.parameters,
+                where=[f"{self.name}: law.{c}" for c in system.controls],
+            )
+        except ExpressionError:
+            raise
+        except Exception as exc:  # pragma: no cover - CasADi surprises
+            raise UserError(f"{self.name}: the law cannot be compiled: {exc}") from None
+
+    # -- running ---------------------------------------------------------------------------
+
+    @torch.inference_mode()
+    def estimate(self, observations: np.ndarray) -> np.ndarray:
+        """observations [B, ...] -> estimates [B, len(estimates)] (float64)."""
+        n = len(observations)
+        out = np.empty((n, len(self.estimates)), dtype=np.float64)
+        bs = int(self.config.batch_size)
+        for start in range(0, n, bs):
+            chunk = observations[start : start + bs]
+            x = self.preprocess(chunk, self.crop, self.name).to(self.device)
+            try:
+                y = self.network(x)
+            except Exception as exc:
+                first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+                raise UserError(
+                    f"{self.name}: the network from {self.source} failed on input of shape "
+                    f"{list(x.shape)} ({self.preprocess_name} preprocessing): {first}"
+                ) from None
+            if isinstance(y, (tuple, list)) and len(y) == 1:
+                y = y[0]
+            if not isinstance(y, torch.Tensor):
+                raise UserError(
+                    f"{self.name}: the network from {self.source} returned a {type(y).__name__}, not a tensor"
+                )
+            if y.ndim == 1 and len(self.estimates) == 1:
+                y = y[:, None]
+            if y.ndim != 2 or y.shape != (x.shape[0], len(self.estimates)):
+                raise UserError(
+                    f"{self.name}: the network from {self.source} returned shape {list(y.shape)} for "
+                    f"{x.shape[0]} observations; expected [{x.shape[0]}, {len(self.estimates)}] for the "
+                    f"estimates {list(self.estimates)}"
+                )
+            out[start : start + x.shape[0]] = y.detach().to("cpu", torch.float64).numpy()
+        return out
+
+    def act(self, observations: np.ndarray, states: np.ndarray) -> Action:
+        states = np.asarray(states, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != len(self.system.states):
+            raise ValueError(f"expected states [B, {len(self.system.states)}], got {states.shape}")
+        if len(observations) != states.shape[0]:
+            raise ValueError(f"{len(observations)} observations for {states.shape[0]} states")
+        est = self.estimate(observations)
+        controls = self.law(np.concatenate([est, states], axis=1))
+        diagnostics = {name: est[:, i].copy() for i, name in enumerate(self.estimates)}
+        return Action(controls=controls, diagnostics=diagnostics)
+
+
+class TorchEstimatorConfig(_Base):
+    model: str = Field(
+        ...,
+        description="the network: a TorchScript file (torch.jit.save), or an exported program (.pt2, "
+        "torch.export.save, with a dynamic batch dimension); relative to the spec's folder",
+    )
+    preprocess: PreprocessName = Field(
+        "none",
+        description="built-in preprocessing of the observation: none (float32 as is), image "
+        "([B,H,W,C] -> [B,C,H,W] in 0..1), tiny-taxinet ([B,128] TinyTaxiNet features)",
+    )
+    estimates: list[str] = Field(..., min_length=1, description="names of the network's outputs, in order")
+    law: dict[str, str | float] = Field(
+        ..., description="one expression per control, over the estimates, the states and the parameters"
+    )
+
+
+class TorchEstimatorPolicy(EstimatorPolicy):
+    """A user's TorchScript network estimates named quantities; a spec-expression law gives the controls."""
+
+    name = "torch-estimator"
+    Config = TorchEstimatorConfig
+
+    def __init__(self, config: TorchEstimatorConfig, system: System):
+        super().__init__(config, system)
+        path = resolve_path(config.model, system)
+        device = _device(config.device)
+        network = load_model(path, device)
+        self._setup(network, config.preprocess, config.estimates, config.law, source=str(path))
+
+
+@hookimpl
+def register_policies(register):
+    register(TorchEstimatorPolicy)
+
+
+__all__ = [
+    "EstimatorPolicy",
+    "PREPROCESSORS",
+    "TorchEstimatorPolicy",
+    "TorchEstimatorConfig",
+    "load_state_dict",
+    "load_model",
+    "resolve_path",
+    "tiny_taxinet_features",
+]

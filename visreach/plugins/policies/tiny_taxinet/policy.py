@@ -1,0 +1,71 @@
+"""The `tiny-taxinet` policy: the torch-estimator with the built-in TinyTaxiNet architecture, the
+built-in TinyTaxiNet preprocessing and the paper's steering law as default.
+
+    policy: {type: tiny-taxinet, config: {weights: models/tiny_taxinet.pt, gains: {cte: -0.74, he: -0.44}}}
+
+phi (deg) = gains.cte * cte_est (m) + gains.he * he_est (deg), or any `law` over the estimates
+cte, he, the true states and the parameters.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from visreach.core.contracts import System
+from visreach.core.errors import UserError
+from visreach.plugins.policies.estimator import EstimatorPolicy, _Base, load_state_dict, resolve_path
+
+from .network import OUTPUTS, TinyTaxiNet
+
+
+class Gains(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    cte: float = Field(-0.74, description="steering (deg) per metre of estimated cross-track error")
+    he: float = Field(-0.44, description="steering (deg) per degree of estimated heading error")
+
+
+class TinyTaxiNetConfig(_Base):
+    weights: str = Field(
+        ..., description="state_dict of the 128-16-8-8-2 network (torch.save), relative to the spec's folder"
+    )
+    gains: Gains | None = Field(
+        None, description="phi = gains.cte * cte + gains.he * he (deg); default cte -0.74, he -0.44"
+    )
+    law: dict[str, str | float] | None = Field(
+        None, description="instead of gains: one expression per control over cte, he, the states and parameters"
+    )
+
+    @model_validator(mode="after")
+    def _one_law(self):
+        if self.gains is not None and self.law is not None:
+            raise ValueError("give either gains or law, not both")
+        return self
+
+
+def _number(x: float) -> str:
+    return repr(float(x))
+
+
+class TinyTaxiNetPolicy(EstimatorPolicy):
+    """TinyTaxiNet estimates (cte m, he deg) from the wing camera image; a linear law steers."""
+
+    name = "tiny-taxinet"
+    Config = TinyTaxiNetConfig
+    diagnostics = OUTPUTS
+
+    def __init__(self, config: TinyTaxiNetConfig, system: System):
+        super().__init__(config, system)
+        path = resolve_path(config.weights, system)
+        network = load_state_dict(path, TinyTaxiNet(), what="tiny-taxinet: the weights file")
+        if config.law is not None:
+            law = dict(config.law)
+        else:
+            gains = config.gains or Gains()
+            if len(system.controls) != 1:
+                raise UserError(
+                    f"tiny-taxinet: gains steer one control, but the system has {len(system.controls)} "
+                    f"({', '.join(system.controls) or 'none'}); give a law with one expression per control"
+                )
+            law = {system.controls[0]: f"{_number(gains.cte)} * cte + {_number(gains.he)} * he"}
+        self._setup(network, "tiny-taxinet", OUTPUTS, law, source=str(path))
