@@ -1,0 +1,139 @@
+"""The validated configuration of the `sapien-runway` sensor.
+
+Conventions (see also `scene.py`):
+- px: cross-track error in metres, positive = right of the centreline (seen looking down the runway);
+- py: downtrack position in metres, along the runway centreline; the paved surface runs from
+  `runway.start_py` to `runway.end_py` (default -100 to 1200 m, so py in [0, 400] has margin on both
+  sides, including what the camera sees ahead);
+- theta: heading error, positive = nose turned right (towards +px), so px' = v sin(theta),
+  py' = v cos(theta) as in the TaxiNet dynamics. Degrees unless `heading_unit: rad`.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class PoseNames(_Strict):
+    """Which `depends_on` state columns carry the aircraft pose."""
+
+    x: str = Field("px", description="state holding the cross-track error (m, positive = right of the centreline)")
+    y: str = Field("py", description="state holding the downtrack position (m, along the runway)")
+    heading: str = Field("theta", description="state holding the heading error (positive = nose right)")
+
+    @model_validator(mode="after")
+    def _distinct(self):
+        names = [self.x, self.y, self.heading]
+        if len(set(names)) != 3:
+            raise ValueError(f"pose state names must be distinct, got {names}")
+        return self
+
+
+class CameraConfig(_Strict):
+    """The wing camera: where it is mounted on the aircraft and its image."""
+
+    width: int = Field(256, ge=16, le=4096, description="image width in pixels")
+    height: int = Field(128, ge=16, le=4096, description="image height in pixels")
+    fov_deg: float = Field(60.0, gt=5.0, lt=170.0, description="horizontal field of view, degrees")
+    lateral_offset: float = Field(
+        5.0, ge=-20.0, le=20.0,
+        description="mount position to the right of the aircraft reference point (m); positive = right wing",
+    )
+    forward_offset: float = Field(0.0, ge=-20.0, le=20.0, description="mount position ahead of the reference point (m)")
+    mount_height: float = Field(2.5, gt=0.1, le=50.0, description="camera height above the runway (m)")
+    pitch_deg: float = Field(-8.0, ge=-89.0, le=45.0, description="camera pitch, degrees; negative looks down")
+    yaw_deg: float = Field(
+        0.0, ge=-90.0, le=90.0,
+        description="camera yaw relative to the aircraft nose, degrees; positive looks right",
+    )
+    near: float = Field(0.5, gt=0.0, le=10.0, description="near clipping distance (m)")
+    far: float = Field(3000.0, gt=10.0, le=20000.0, description="far clipping distance (m)")
+
+    @model_validator(mode="after")
+    def _near_far(self):
+        if self.far <= self.near:
+            raise ValueError(f"camera.far ({self.far}) must exceed camera.near ({self.near})")
+        return self
+
+
+class MarkingConfig(_Strict):
+    """A painted line that is not the centreline (a side strip or taxiway lead-in line), from
+    (px_start, py_start) to (px_end, py_end) in runway coordinates."""
+
+    py_start: float = Field(..., description="downtrack position where the line starts (m)")
+    py_end: float = Field(..., description="downtrack position where the line ends (m)")
+    px_start: float = Field(..., description="cross-track position of the start (m, positive = right)")
+    px_end: float = Field(..., description="cross-track position of the end (m, positive = right)")
+    width: float = Field(0.45, gt=0.02, le=5.0, description="line width (m)")
+    color: tuple[float, float, float] = Field(
+        (0.85, 0.65, 0.12), description="linear RGB albedo in [0, 1] (default taxiway yellow)"
+    )
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.py_end <= self.py_start:
+            raise ValueError(f"py_end ({self.py_end}) must exceed py_start ({self.py_start})")
+        if not all(0.0 <= c <= 1.0 for c in self.color):
+            raise ValueError(f"color components must lie in [0, 1], got {self.color}")
+        return self
+
+
+def _default_markings() -> list[MarkingConfig]:
+    # A taxiway exit lead-in line peeling off to the right: from 1.5 m right of the centreline at
+    # py = 120 m to 8.5 m right of it at py = 180 m. An aircraft at py ~ 100-180 sees it in front.
+    return [MarkingConfig(py_start=120.0, py_end=180.0, px_start=1.5, px_end=8.5)]
+
+
+class RunwayConfig(_Strict):
+    """The runway layout. The edge lines are centred at px = +-width/2."""
+
+    width: float = Field(20.0, gt=2.0, le=200.0, description="distance between the edge-line centres (m)")
+    start_py: float = Field(-100.0, description="downtrack position where the paved surface begins (m)")
+    end_py: float = Field(1200.0, description="downtrack position where the paved surface ends (m)")
+    shoulder: float = Field(1.5, ge=0.0, le=50.0, description="asphalt beyond each edge line before the grass (m)")
+    line_width: float = Field(0.45, gt=0.02, le=5.0, description="width of the centreline and edge lines (m)")
+    dash_length: float = Field(12.0, gt=0.1, description="length of each centreline dash (m)")
+    dash_gap: float = Field(8.0, ge=0.0, description="gap between centreline dashes (m); 0 = solid")
+    heading_deg: float = Field(
+        0.0, ge=0.0, lt=360.0,
+        description="compass direction of +py (degrees clockwise from north); sets where the sun is",
+    )
+    markings: list[MarkingConfig] = Field(
+        default_factory=_default_markings,
+        description="extra painted lines a network may mistake for the centreline ([] for none)",
+    )
+    edge_light_spacing: float = Field(30.0, gt=1.0, description="downtrack spacing of the edge lights (m)")
+    edge_light_offset: float = Field(0.75, ge=0.0, description="edge lights sit this far outside the edge lines (m)")
+    edge_light_size: float = Field(0.4, gt=0.01, le=5.0, description="edge light cube size (m)")
+    texture_seed: int = Field(0, ge=0, description="seed of the procedural asphalt and grass textures")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.end_py <= self.start_py + 10.0:
+            raise ValueError(f"end_py ({self.end_py}) must exceed start_py ({self.start_py}) by more than 10 m")
+        if self.line_width >= self.width / 4:
+            raise ValueError(f"line_width ({self.line_width}) must be under a quarter of width ({self.width})")
+        return self
+
+
+class RunwaySensorConfig(_Strict):
+    """Configuration of the `sapien-runway` sensor: an RGB image from a right-wing camera."""
+
+    time_of_day: float = Field(
+        9.0, ge=0.0, le=24.0,
+        description="local solar time in hours (0-24): sets sun direction, colour, intensity, ambient and sky; "
+        "dark with runway edge lights lit at night (e.g. 21.0)",
+    )
+    heading_unit: Literal["deg", "rad"] = Field("deg", description="unit of the heading state")
+    pose: PoseNames = Field(default_factory=PoseNames, description="state names of the pose columns")
+    camera: CameraConfig = Field(default_factory=CameraConfig, description="wing camera mount and image")
+    runway: RunwayConfig = Field(default_factory=RunwayConfig, description="runway layout")
+    taxi_light: bool = Field(
+        True, description="when it is dark, the aircraft's taxi light lights the runway ahead of the nose"
+    )

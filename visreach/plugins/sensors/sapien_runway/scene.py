@@ -1,0 +1,244 @@
+"""The procedural SAPIEN runway scene and the wing camera that moves through it.
+
+World frame: X = downtrack (+py), Y = left of the centreline (Y = -px), Z = up; the runway surface is
+the plane Z = 0 and its centreline is the X axis. The aircraft at state (px, py, theta) stands at
+(py, -px, 0) with yaw -theta about Z (theta > 0: nose to the right, towards +px). The camera is a
+child of the aircraft: `lateral_offset` to its right, `forward_offset` ahead, `mount_height` up,
+pitched by `pitch_deg` (negative = down) and yawed by `yaw_deg` (positive = right).
+
+What is in the scene: a textured asphalt strip (runway plus shoulders), dashed white centreline,
+solid white edge lines centred at px = +-width/2, the configured extra markings (a yellow taxiway
+lead-in line by default), edge-light fixtures just outside the edge lines (emissive when dark), four
+textured grass quads around the asphalt (they do not overlap it, so there is no depth fighting) and a
+sky that is composited where nothing was hit, as a gradient over ray elevation. Everything is fixed
+at construction; `render` only moves the aircraft.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import sapien
+
+from . import textures
+from .config import RunwaySensorConfig
+from .lighting import Lighting, lighting_for
+
+SHADER_NAME = "minimal"  # forward shading; about 2x faster than "default" on lavapipe and looks the same here
+SHADER = str(Path(sapien.__file__).parent / "vulkan_shader" / SHADER_NAME)
+GRASS_EXTENT = 4000.0  # metres of grass around the runway in every direction
+ASPHALT_TILE = 4.0  # metres covered by one asphalt texture tile
+GRASS_TILE = 8.0
+MARK_Z = 0.03  # painted lines are boxes whose tops sit this high above the asphalt
+WHITE = (0.8, 0.8, 0.78)
+TAXI_LIGHT_POSE = (3.0, 0.0, 1.6)  # on the aircraft: ahead, left, up (m)
+
+
+def _quat_yaw_pitch(yaw: np.ndarray, pitch_down: float) -> np.ndarray:
+    """Quaternions [B, 4] (w, x, y, z) of yaw about Z (rad, CCW) then pitch about the local Y
+    (positive pitch_down tilts the +X view axis downwards)."""
+    cz, sz = np.cos(yaw / 2), np.sin(yaw / 2)
+    cy, sy = math.cos(pitch_down / 2), math.sin(pitch_down / 2)
+    # (cz, 0, 0, sz) * (cy, 0, sy, 0)
+    return np.stack([cz * cy, -sz * sy, cz * sy, sz * cy], axis=-1)
+
+
+def _texture(rgba: np.ndarray) -> sapien.render.RenderTexture2D:
+    levels = int(math.log2(rgba.shape[0])) + 1
+    return sapien.render.RenderTexture2D(
+        rgba, "R8G8B8A8Unorm", mipmap_levels=levels, filter_mode="linear", address_mode="repeat", srgb=False
+    )
+
+
+def _quad(x0, x1, y0, y1, z, tile, material) -> sapien.render.RenderShapeTriangleMesh:
+    """An upward-facing rectangle with texture coordinates in units of `tile` metres."""
+    v = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], dtype=np.float32)
+    tri = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+    n = np.tile(np.array([[0, 0, 1]], dtype=np.float32), (4, 1))
+    uv = (v[:, :2] / tile).astype(np.float32)
+    return sapien.render.RenderShapeTriangleMesh(v, tri, n, uv, material)
+
+
+def _material(rgb, emission=(0.0, 0.0, 0.0), roughness=0.9) -> sapien.render.RenderMaterial:
+    return sapien.render.RenderMaterial(
+        base_color=[*map(float, rgb), 1.0], emission=[*map(float, emission), 1.0], roughness=roughness
+    )
+
+
+def _box(center, half_size, material, yaw=0.0) -> sapien.render.RenderShapeBox:
+    box = sapien.render.RenderShapeBox(np.asarray(half_size, dtype=np.float32), material)
+    q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    box.local_pose = sapien.Pose([float(c) for c in center], q)
+    return box
+
+
+class RunwayScene:
+    """One SAPIEN scene and camera; `render(px, py, heading_rad)` -> uint8 images [B, H, W, 3]."""
+
+    def __init__(self, config: RunwaySensorConfig):
+        self.config = config
+        self.lighting: Lighting = lighting_for(config.time_of_day, config.runway.heading_deg)
+        self.scene = sapien.Scene()  # render + physx systems (the wrapper's teardown expects physx)
+        self._build_ground()
+        self._build_markings()
+        self._build_edge_lights()
+        self._build_lights()
+        self._build_aircraft()
+        self.sky = self._sky_image()
+
+    # --- building ---------------------------------------------------------------------------
+    def _add_static(self, shapes, name: str):
+        body = sapien.render.RenderBodyComponent()
+        for s in shapes:
+            body.attach(s)
+        entity = sapien.Entity()
+        entity.name = name
+        entity.add_component(body)
+        self.scene.add_entity(entity)
+        return entity
+
+    def _build_ground(self):
+        rw = self.config.runway
+        half = rw.width / 2 + rw.shoulder + rw.line_width / 2
+        x0, x1 = rw.start_py, rw.end_py
+        asphalt = _material((1, 1, 1))
+        asphalt.base_color_texture = _texture(textures.asphalt(rw.texture_seed))
+        grass = _material((1, 1, 1), roughness=1.0)
+        grass.base_color_texture = _texture(textures.grass(rw.texture_seed))
+        E = GRASS_EXTENT
+        shapes = [
+            _quad(x0, x1, -half, half, 0.0, ASPHALT_TILE, asphalt),
+            _quad(x0 - E, x1 + E, half, half + E, 0.0, GRASS_TILE, grass),  # left
+            _quad(x0 - E, x1 + E, -half - E, -half, 0.0, GRASS_TILE, grass),  # right
+            _quad(x0 - E, x0, -half, half, 0.0, GRASS_TILE, grass),  # before the start
+            _quad(x1, x1 + E, -half, half, 0.0, GRASS_TILE, grass),  # past the end
+        ]
+        self._add_static(shapes, "ground")
+
+    def _build_markings(self):
+        rw = self.config.runway
+        white = _material(WHITE, roughness=0.8)
+        hz = MARK_Z / 2
+        lw = rw.line_width / 2
+        length = rw.end_py - rw.start_py
+        shapes = []
+        # edge lines, the full length
+        for side in (-1.0, 1.0):
+            shapes.append(_box((rw.start_py + length / 2, side * rw.width / 2, hz), (length / 2, lw, hz), white))
+        # dashed centreline; dashes start `dash_gap` after the start (or solid)
+        if rw.dash_gap <= 0:
+            shapes.append(_box((rw.start_py + length / 2, 0.0, hz), (length / 2, lw, hz), white))
+        else:
+            period = rw.dash_length + rw.dash_gap
+            x = rw.start_py + rw.dash_gap
+            while x + rw.dash_length <= rw.end_py:
+                shapes.append(_box((x + rw.dash_length / 2, 0.0, hz), (rw.dash_length / 2, lw, hz), white))
+                x += period
+        for m in rw.markings:
+            mat = _material(m.color, roughness=0.8)
+            dx = m.py_end - m.py_start
+            dy = -(m.px_end - m.px_start)  # world Y = -px
+            seg = math.hypot(dx, dy)
+            center = ((m.py_start + m.py_end) / 2, -(m.px_start + m.px_end) / 2, hz + 0.002)
+            shapes.append(_box(center, (seg / 2, m.width / 2, hz), mat, yaw=math.atan2(dy, dx)))
+        self._add_static(shapes, "markings")
+
+    def _build_edge_lights(self):
+        rw = self.config.runway
+        lit = self.lighting.edge_light_emission
+        fixture = _material((0.55, 0.5, 0.3), emission=lit, roughness=0.5)
+        s = rw.edge_light_size / 2
+        y = rw.width / 2 + rw.line_width / 2 + rw.edge_light_offset
+        n = int(math.floor((rw.end_py - rw.start_py) / rw.edge_light_spacing)) + 1
+        shapes = []
+        for i in range(n):
+            x = rw.start_py + i * rw.edge_light_spacing
+            for side in (-1.0, 1.0):
+                shapes.append(_box((x, side * y, 0.25 + s), (s, s, s), fixture))
+        self._add_static(shapes, "edge_lights")
+
+    def _build_lights(self):
+        L = self.lighting
+        self.scene.set_ambient_light(list(L.ambient))
+        if max(L.sun_color) > 0:
+            light = sapien.render.RenderDirectionalLightComponent()
+            light.color = list(L.sun_color)
+            light.shadow = False
+            entity = sapien.Entity()
+            entity.name = "sun"
+            entity.add_component(light)
+            light.set_local_pose(sapien.Pose([0, 0, 0], sapien.math.shortest_rotation([1, 0, 0], L.sun_direction)))
+            self.scene.add_entity(entity)
+
+    def _build_aircraft(self):
+        cam = self.config.camera
+        self.aircraft = sapien.Entity()
+        self.aircraft.name = "aircraft"
+        self.camera = sapien.render.RenderCameraComponent(cam.width, cam.height, SHADER)
+        self.camera.set_fovx(math.radians(cam.fov_deg), compute_y=True)
+        self.camera.near = cam.near
+        self.camera.far = cam.far
+        q = _quat_yaw_pitch(np.array(-math.radians(cam.yaw_deg)), -math.radians(cam.pitch_deg))
+        self.camera.local_pose = sapien.Pose(
+            [cam.forward_offset, -cam.lateral_offset, cam.mount_height], [float(c) for c in q]
+        )
+        self.aircraft.add_component(self.camera)
+        if self.config.taxi_light and max(self.lighting.taxi_light) > 0:
+            spot = sapien.render.RenderSpotLightComponent()
+            spot.color = list(self.lighting.taxi_light)
+            spot.shadow = False
+            spot.inner_fov = math.radians(20.0)
+            spot.outer_fov = math.radians(50.0)
+            down = math.radians(4.0)
+            q = _quat_yaw_pitch(np.array(0.0), down)
+            spot.set_local_pose(sapien.Pose(list(TAXI_LIGHT_POSE), [float(c) for c in q]))
+            self.aircraft.add_component(spot)
+        self.scene.add_entity(self.aircraft)
+
+    def _sky_image(self) -> np.ndarray:
+        """sRGB sky [H, W, 3] in [0, 1] over each pixel's ray elevation (the camera never rolls and its
+        pitch is fixed, so one image serves every pose)."""
+        cam = self.config.camera
+        H, W = cam.height, cam.width
+        fx, fy = self.camera.fx, self.camera.fy
+        cx, cy = self.camera.cx, self.camera.cy
+        u = np.arange(W) + 0.5
+        v = np.arange(H) + 0.5
+        # ray in the camera frame: x forward, y left, z up
+        d = np.stack(np.broadcast_arrays(1.0, -(u[None, :] - cx) / fx, -(v[:, None] - cy) / fy), axis=-1)
+        p = -math.radians(cam.pitch_deg)  # rotate by the mount pitch (about y, positive = down)
+        z = -math.sin(p) * d[..., 0] + math.cos(p) * d[..., 2]
+        sin_elev = z / np.linalg.norm(d, axis=-1)
+        t = np.clip(sin_elev, 0.0, 1.0) ** 0.45
+        zen = np.array(self.lighting.sky_zenith)
+        hor = np.array(self.lighting.sky_horizon)
+        return (hor[None, None, :] * (1 - t[..., None]) + zen[None, None, :] * t[..., None]).astype(np.float32)
+
+    # --- rendering ---------------------------------------------------------------------------
+    def poses(self, px: np.ndarray, py: np.ndarray, heading_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Aircraft positions [B, 3] and quaternions [B, 4] in the world frame."""
+        pos = np.stack([py, -px, np.zeros_like(px)], axis=-1)
+        quat = _quat_yaw_pitch(-heading_rad, 0.0)
+        return pos, quat
+
+    def render(self, px: np.ndarray, py: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
+        pos, quat = self.poses(np.asarray(px, float), np.asarray(py, float), np.asarray(heading_rad, float))
+        cam = self.config.camera
+        out = np.empty((len(pos), cam.height, cam.width, 3), dtype=np.uint8)
+        sky = self.sky
+        for i in range(len(pos)):
+            self.aircraft.set_pose(sapien.Pose(pos[i].tolist(), quat[i].tolist()))
+            self.scene.update_render()
+            self.camera.take_picture()
+            rgba = self.camera.get_picture("Color")
+            # the renderer already blended its colour onto a black background by alpha
+            rgb = rgba[..., :3] + sky * (1.0 - rgba[..., 3:4])
+            out[i] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        return out
+
+    def close(self):
+        self.camera = None
+        self.aircraft = None
+        self.scene = None

@@ -1,0 +1,111 @@
+"""The `sapien-runway` sensor: RGB images of a procedural runway from a right-wing camera."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from visreach.core.contracts import Sensor, System
+from visreach.core.errors import UserError
+
+from .config import RunwaySensorConfig
+
+VULKAN_HELP = (
+    "the sapien-runway sensor needs a Vulkan device to render with SAPIEN, and none was found ({why}). "
+    "On a machine without a GPU, install Mesa's lavapipe CPU driver, version 23 or newer: on Debian 12, "
+    "`apt-get install -t bookworm-backports mesa-vulkan-drivers` (enable bookworm-backports first; "
+    "Debian 12's own Mesa 22.3 is rejected); elsewhere install your GPU's Vulkan driver or a recent "
+    "mesa-vulkan-drivers. Check that VK_ICD_FILENAMES, if set, names an existing ICD file."
+)
+
+
+def _is_no_device(err: BaseException) -> bool:
+    text = str(err).lower()
+    return any(
+        s in text
+        for s in ("rendering device", "vulkan", "vk_", "physical device", "failed to find", "no device", "icd")
+    )
+
+
+class RunwaySensor(Sensor):
+    """RGB images [B, H, W, 3] uint8 of a procedural runway seen from a camera on the right wing.
+
+    States arrive as [B, k] over `system.depends_on`; the pose columns are looked up by name
+    (`pose.x`, `pose.y`, `pose.heading`, default px, py, theta). px > 0 is right of the centreline,
+    py is downtrack, theta > 0 turns the nose right (towards +px). One SAPIEN scene per instance,
+    created on construction; the same state always gives the same image.
+    """
+
+    name = "sapien-runway"
+    Config = RunwaySensorConfig
+
+    def __init__(self, config: RunwaySensorConfig, system: System):
+        super().__init__(config, system)
+        columns = tuple(system.depends_on) or tuple(system.states)
+        missing = [n for n in (config.pose.x, config.pose.y, config.pose.heading) if n not in columns]
+        if missing:
+            raise UserError(
+                f"sapien-runway: the sensor needs the pose states {', '.join(missing)} in depends_on "
+                f"(got {list(columns)}); list them in sensor.depends_on or rename them with sensor.config.pose"
+            )
+        self.columns = columns
+        self._ix = columns.index(config.pose.x)
+        self._iy = columns.index(config.pose.y)
+        self._ih = columns.index(config.pose.heading)
+        self._heading_scale = math.pi / 180.0 if config.heading_unit == "deg" else 1.0
+        self._scene = None
+        self._scene = _make_scene(config)
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        return (self.config.camera.height, self.config.camera.width, 3)
+
+    def observe(self, states: np.ndarray) -> np.ndarray:
+        states = np.asarray(states, dtype=np.float64)
+        if states.ndim == 1 and len(self.columns) == 1:
+            states = states[:, None]
+        if states.ndim != 2 or states.shape[1] != len(self.columns):
+            raise ValueError(
+                f"sapien-runway: states must be [B, {len(self.columns)}] over {list(self.columns)}, "
+                f"got shape {states.shape}"
+            )
+        if self._scene is None:
+            raise RuntimeError("sapien-runway: observe() after close()")
+        if not np.all(np.isfinite(states[:, [self._ix, self._iy, self._ih]])):
+            raise ValueError("sapien-runway: pose states must be finite")
+        return _render(
+            self._scene,
+            states[:, self._ix],
+            states[:, self._iy],
+            states[:, self._ih] * self._heading_scale,
+        )
+
+    def close(self) -> None:
+        if self._scene is not None:
+            self._scene.close()
+            self._scene = None
+
+
+def _make_scene(config: RunwaySensorConfig):
+    try:
+        import sapien  # noqa: F401  (import errors here are installation problems, not Vulkan)
+    except ImportError as e:  # pragma: no cover - sapien is a dependency
+        raise UserError(f"sapien-runway: SAPIEN is not importable ({e}); `pip install sapien>=3.0`") from None
+    from .scene import RunwayScene
+
+    try:
+        return RunwayScene(config)
+    except RuntimeError as e:
+        if _is_no_device(e):
+            raise UserError(VULKAN_HELP.format(why=str(e).strip() or type(e).__name__)) from None
+        raise
+
+
+def _render(scene, px, py, heading):
+    try:
+        return scene.render(px, py, heading)
+    except RuntimeError as e:
+        if _is_no_device(e):
+            raise UserError(VULKAN_HELP.format(why=str(e).strip() or type(e).__name__)) from None
+        raise
