@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import sapien
 
-from . import textures
+from . import geometry, textures
 from .config import RunwaySensorConfig
 from .lighting import Lighting, lighting_for
 
@@ -34,15 +34,6 @@ GRASS_TILE = 8.0
 MARK_Z = 0.03  # painted lines are boxes whose tops sit this high above the asphalt
 WHITE = (0.8, 0.8, 0.78)
 TAXI_LIGHT_POSE = (3.0, 0.0, 1.6)  # on the aircraft: ahead, left, up (m)
-
-
-def _quat_yaw_pitch(yaw: np.ndarray, pitch_down: float) -> np.ndarray:
-    """Quaternions [B, 4] (w, x, y, z) of yaw about Z (rad, CCW) then pitch about the local Y
-    (positive pitch_down tilts the +X view axis downwards)."""
-    cz, sz = np.cos(yaw / 2), np.sin(yaw / 2)
-    cy, sy = math.cos(pitch_down / 2), math.sin(pitch_down / 2)
-    # (cz, 0, 0, sz) * (cy, 0, sy, 0)
-    return np.stack([cz * cy, -sz * sy, cz * sy, sz * cy], axis=-1)
 
 
 def _texture(rgba: np.ndarray) -> sapien.render.RenderTexture2D:
@@ -177,13 +168,10 @@ class RunwayScene:
         self.aircraft = sapien.Entity()
         self.aircraft.name = "aircraft"
         self.camera = sapien.render.RenderCameraComponent(cam.width, cam.height, SHADER)
-        self.camera.set_fovx(math.radians(cam.fov_deg), compute_y=True)
-        self.camera.near = cam.near
-        self.camera.far = cam.far
-        q = _quat_yaw_pitch(np.array(-math.radians(cam.yaw_deg)), -math.radians(cam.pitch_deg))
-        self.camera.local_pose = sapien.Pose(
-            [cam.forward_offset, -cam.lateral_offset, cam.mount_height], [float(c) for c in q]
-        )
+        f = geometry.focal_length(cam)
+        self.camera.set_perspective_parameters(cam.near, cam.far, f, f, cam.width / 2, cam.height / 2, 0.0)
+        pos, q = geometry.camera_mount(cam)
+        self.camera.local_pose = sapien.Pose([float(c) for c in pos], [float(c) for c in q])
         self.aircraft.add_component(self.camera)
         if self.config.taxi_light and max(self.lighting.taxi_light) > 0:
             spot = sapien.render.RenderSpotLightComponent()
@@ -192,7 +180,7 @@ class RunwayScene:
             spot.inner_fov = math.radians(20.0)
             spot.outer_fov = math.radians(50.0)
             down = math.radians(4.0)
-            q = _quat_yaw_pitch(np.array(0.0), down)
+            q = geometry.quat_yaw_pitch(0.0, down)
             spot.set_local_pose(sapien.Pose(list(TAXI_LIGHT_POSE), [float(c) for c in q]))
             self.aircraft.add_component(spot)
         self.scene.add_entity(self.aircraft)
@@ -200,31 +188,14 @@ class RunwayScene:
     def _sky_image(self) -> np.ndarray:
         """sRGB sky [H, W, 3] in [0, 1] over each pixel's ray elevation (the camera never rolls and its
         pitch is fixed, so one image serves every pose)."""
-        cam = self.config.camera
-        H, W = cam.height, cam.width
-        fx, fy = self.camera.fx, self.camera.fy
-        cx, cy = self.camera.cx, self.camera.cy
-        u = np.arange(W) + 0.5
-        v = np.arange(H) + 0.5
-        # ray in the camera frame: x forward, y left, z up
-        d = np.stack(np.broadcast_arrays(1.0, -(u[None, :] - cx) / fx, -(v[:, None] - cy) / fy), axis=-1)
-        p = -math.radians(cam.pitch_deg)  # rotate by the mount pitch (about y, positive = down)
-        z = -math.sin(p) * d[..., 0] + math.cos(p) * d[..., 2]
-        sin_elev = z / np.linalg.norm(d, axis=-1)
-        t = np.clip(sin_elev, 0.0, 1.0) ** 0.45
+        t = np.clip(geometry.ray_sin_elevation(self.config.camera), 0.0, 1.0) ** 0.45
         zen = np.array(self.lighting.sky_zenith)
         hor = np.array(self.lighting.sky_horizon)
         return (hor[None, None, :] * (1 - t[..., None]) + zen[None, None, :] * t[..., None]).astype(np.float32)
 
     # --- rendering ---------------------------------------------------------------------------
-    def poses(self, px: np.ndarray, py: np.ndarray, heading_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Aircraft positions [B, 3] and quaternions [B, 4] in the world frame."""
-        pos = np.stack([py, -px, np.zeros_like(px)], axis=-1)
-        quat = _quat_yaw_pitch(-heading_rad, 0.0)
-        return pos, quat
-
     def render(self, px: np.ndarray, py: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
-        pos, quat = self.poses(np.asarray(px, float), np.asarray(py, float), np.asarray(heading_rad, float))
+        pos, quat = geometry.aircraft_pose(px, py, heading_rad)
         cam = self.config.camera
         out = np.empty((len(pos), cam.height, cam.width, 3), dtype=np.uint8)
         sky = self.sky
