@@ -202,7 +202,7 @@ class _Translator:
 
     def call(self, node: ast.Call):
         if not isinstance(node.func, ast.Name):
-            raise self.fail(f"only calls of the named functions are allowed ({_construct(node.func)} called)")
+            raise self.fail(f"calling {_construct(node.func)} is not allowed; only the named functions can be called")
         name = node.func.id
         if name not in FUNCTIONS:
             raise self.fail(f"unknown function {name!r} (allowed: {', '.join(sorted(FUNCTIONS))})")
@@ -246,6 +246,10 @@ def _parse(text: object) -> ast.AST:
         raise ExpressionError(text, f"syntax error{col}: {exc.msg}") from None
     except (ValueError, RecursionError, MemoryError):
         raise ExpressionError(text, "the expression cannot be parsed") from None
+    for node in ast.walk(tree):
+        name = node.id if isinstance(node, ast.Name) else node.attr if isinstance(node, ast.Attribute) else ""
+        if name.startswith("__"):
+            raise ExpressionError(text, f"{name!r} is not allowed: an expression can only compute with numbers")
     return tree.body
 
 

@@ -247,14 +247,16 @@ def _variant(name, data, prefix, override, spec_dir, registry, out: _Collector) 
     # Keep checking what did validate, so that one run shows every problem.
     sysspec = spec.system if spec else _part(SystemSpec, data.get("system"))
     if sysspec is None:
+        raw = data.get("system") if isinstance(data.get("system"), dict) else {}
+        states, dynamics = raw.get("states"), raw.get("dynamics")
+        if isinstance(states, dict) and isinstance(dynamics, dict) and "type" not in dynamics:
+            _check_dynamics_keys(tuple(map(str, states)), dynamics, where, out)
+        for kind, (ref, path) in _plugin_refs(spec, data, PluginRef(type="casadi")).items():
+            if ref is not None and kind != "dynamics":
+                _plugin(kind, ref, path, where, spec_dir, None, registry, out)
         return None
     system, grid, sample_grid, dyn_ref = _system(sysspec, spec, data, where, spec_dir, out)
-    refs = {
-        "dynamics": (dyn_ref, ("system", "dynamics")),
-        "sensors": (spec.sensor if spec else _part(SensorRef, data.get("sensor", {"type": "state"})), ("sensor",)),
-        "policies": (spec.policy if spec else _part(PluginRef, data.get("policy")), ("policy",)),
-        "solvers": (spec.analysis.solver if spec else _part(PluginRef, (data.get("analysis") or {}).get("solver", {"type": "levelset"})), ("analysis", "solver")),
-    }
+    refs = _plugin_refs(spec, data, dyn_ref)
     choices = {}
     if dyn_ref.type == "casadi" and set(system.dynamics) != set(system.states):
         refs["dynamics"] = (None, None)  # already reported, state by state
@@ -271,6 +273,17 @@ def _variant(name, data, prefix, override, spec_dir, registry, out: _Collector) 
                    choices["policies"], choices["solvers"], raw)
 
 
+def _plugin_refs(spec: Spec | None, data: dict, dyn_ref: PluginRef) -> dict:
+    analysis = data.get("analysis") if isinstance(data.get("analysis"), dict) else {}
+    return {
+        "dynamics": (dyn_ref, ("system", "dynamics")),
+        "sensors": (spec.sensor if spec else _part(SensorRef, data.get("sensor", {"type": "state"})), ("sensor",)),
+        "policies": (spec.policy if spec else _part(PluginRef, data.get("policy")), ("policy",)),
+        "solvers": (spec.analysis.solver if spec else _part(PluginRef, analysis.get("solver", {"type": "levelset"})),
+                    ("analysis", "solver")),
+    }
+
+
 def _part(model: type[BaseModel], raw: Any):
     try:
         return model.model_validate(raw)
@@ -285,12 +298,7 @@ def _system(sysspec: SystemSpec, spec: Spec | None, data, where, spec_dir, out: 
         dyn_ref, expressions = sysspec.dynamics, {}
     else:
         dyn_ref, expressions = PluginRef(type="casadi"), {k: str(v) for k, v in sysspec.dynamics.items()}
-        for s in states:
-            if s not in expressions:
-                out.add(where(("system", "dynamics")), f"no dynamics for state {s!r} (write {s}: <expression>)")
-        for s in expressions:
-            if s not in states:
-                out.add(where(("system", "dynamics", s)), f"{s!r} is not a state (states: {', '.join(states)})")
+        _check_dynamics_keys(states, expressions, where, out)
     sensor = spec.sensor if spec else _part(SensorRef, data.get("sensor", {"type": "state"}))
     depends = tuple(sensor.depends_on) if sensor and sensor.depends_on is not None else states
     for i, s in enumerate(depends):
@@ -323,6 +331,15 @@ def _system(sysspec: SystemSpec, spec: Spec | None, data, where, spec_dir, out: 
         depends_on=depends,
     )
     return system, grid, sample_grid, dyn_ref
+
+
+def _check_dynamics_keys(states: tuple[str, ...], expressions: Mapping, where, out: _Collector) -> None:
+    for s in states:
+        if s not in expressions:
+            out.add(where(("system", "dynamics")), f"no dynamics for state {s!r} (write {s}: <expression>)")
+    for s in expressions:
+        if s not in states:
+            out.add(where(("system", "dynamics", s)), f"{s!r} is not a state (states: {', '.join(states)})")
 
 
 def _check_names(sysspec, where, out: _Collector) -> None:
@@ -400,6 +417,8 @@ def _plugin(kind, ref: PluginRef, path, where, spec_dir, system, registry: Regis
     except ValidationError as exc:
         for err in exc.errors(include_url=False):
             out.add(where(path + ("config",) + tuple(err["loc"])), _message(err), err.get("input"), err["type"] != "missing")
+        return None
+    if system is None:
         return None
     try:
         registration.cls.check(config, system)

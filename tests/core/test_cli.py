@@ -1,0 +1,104 @@
+"""The command line as a user runs it: exit codes, messages, no tracebacks for user errors."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import jsonschema
+import yaml
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+
+
+def run(*args, cwd=None, env=None):
+    full_env = dict(os.environ, **(env or {}))
+    return subprocess.run([sys.executable, "-m", "visreach.core.cli", *map(str, args)], capture_output=True,
+                          text=True, cwd=cwd, env=full_env, timeout=600)
+
+
+def test_validate_good_spec():
+    r = run("validate", SPECS / "taxinet-ideal.yaml")
+    assert r.returncode == 0, r.stderr
+    assert "valid" in r.stdout and "101 x 101 x 101" in r.stdout
+
+
+def test_validate_bad_spec_lists_every_error_without_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    text = (SPECS / "taxinet-ideal.yaml").read_text()
+    text = text.replace("points: 101, unit: m,   label: cross-track", "points: 0, unit: m,   label: cross-track")
+    text = text.replace("type: state-feedback", "type: state-feedbak").replace("horizon: 8.0", "horizon: soon")
+    bad.write_text(text)
+    r = run("validate", bad)
+    assert r.returncode == 1
+    assert "Traceback" not in r.stderr
+    assert "3 problems" in r.stderr
+    assert f"{bad}:11: system.states.px.points" in r.stderr
+    assert "policy.type" in r.stderr and "state-feedbak" in r.stderr
+    assert "analysis.horizon" in r.stderr
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("visreach: 1\nname: x\n")
+    assert "Traceback" not in run("validate", bad).stderr
+    assert "Traceback" in run("validate", bad, env={"VISREACH_DEBUG": "1"}).stderr
+
+
+def test_missing_spec_file(tmp_path):
+    r = run("validate", tmp_path / "nope.yaml")
+    assert r.returncode == 1 and "no such spec file" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_schema_validates_the_shipped_specs():
+    r = run("schema")
+    assert r.returncode == 0
+    schema = json.loads(r.stdout)
+    for path in SPECS.glob("*.yaml"):
+        jsonschema.validate(yaml.safe_load(path.read_text()), schema)
+    names = {o["title"] for o in schema["$defs"]["PolicyChoice"]["anyOf"]}
+    assert "state-feedback" in names
+    bad = yaml.safe_load((SPECS / "taxinet-ideal.yaml").read_text())
+    bad["analysis"]["solver"]["config"]["accuracy"] = "extreme"
+    try:
+        jsonschema.validate(bad, schema)
+    except jsonschema.ValidationError:
+        pass
+    else:
+        raise AssertionError("the schema accepted an unknown solver accuracy")
+
+
+def test_verify_with_overrides_writes_results_then_reuses_the_field(tmp_path):
+    out = tmp_path / "run"
+    args = ["verify", SPECS / "taxinet-ideal.yaml", "--out", out, "--workers", "1",
+            "--set", "system.states.px.points=21", "--set", "system.states.py.points=5",
+            "--set", "system.states.theta.points=21"]
+    first = run(*args)
+    assert first.returncode == 0, first.stderr
+    assert "sampling 2,205 states" in first.stdout
+    with h5py.File(out / "results.h5") as fh:
+        g = fh["nominal"]
+        assert g["value"].shape == (21, 5, 21) and g["tube"].dtype == bool
+        assert list(g["grid/px"][...][[0, -1]]) == [-11, 11]
+        assert g["controls"].shape == (21, 5, 21, 1)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["variants"]["nominal"]["grid"]["px"]["points"] == 21
+    assert 0 < summary["variants"]["nominal"]["tube_volume_fraction"] < 1
+    assert len(list((out / "slices").glob("*.png"))) == 3
+    second = run(*args)
+    assert second.returncode == 0 and "field reused" in second.stdout
+
+
+def test_unknown_variant_is_a_user_error(tmp_path):
+    r = run("verify", SPECS / "taxinet-ideal.yaml", "--out", tmp_path, "--variant", "night")
+    assert r.returncode == 1 and "no variant named night" in r.stderr
+
+
+def test_render_state_sensor_reports_the_observation(tmp_path):
+    r = run("render", SPECS / "taxinet-ideal.yaml", "--at", "px=1,py=110,theta=-3", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "[1.0, 110.0, -3.0]" in r.stdout
+    r = run("render", SPECS / "taxinet-ideal.yaml", "--at", "px=1,theta=-3", cwd=tmp_path)
+    assert r.returncode == 1 and "give a value for py" in r.stderr

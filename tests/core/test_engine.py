@@ -1,0 +1,141 @@
+"""The engine: pose-grouped sampling, the HDF5 store (reuse, resume), workers, bad fields."""
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from visreach.core.contracts import Sensor
+from visreach.core.engine import verify
+from visreach.core.errors import UserError
+from visreach.core.loader import load_spec
+from visreach.core.registry import build_registry
+from visreach.core.sampling import Plan
+from visreach.core.grid import Axis, Grid
+
+SPEC = """\
+visreach: 1
+name: unicycle
+system:
+  states:
+    x: {range: [-2, 2], points: 17}
+    y: {range: [-2, 2], points: 13}
+    th: {range: [-3.14159265, 3.14159265], points: 12, periodic: true}
+  controls: {w: {}}
+  parameters: {v: 1.0}
+  dynamics:
+    x: v * cos(th)
+    y: v * sin(th)
+    th: w
+sensor: {type: SENSOR, depends_on: [x, th]}
+policy: {type: state-feedback, config: {law: {w: "-0.5 * x"}}}
+failure: x**2 + y**2 >= 1.8**2
+analysis: {type: brt, horizon: 1.0, batch_size: 40}
+"""
+
+
+class CountingSensor(Sensor):
+    name = "counting"
+    seen = 0
+
+    def observe(self, states):
+        CountingSensor.seen += states.shape[0]
+        return np.array(states)
+
+
+@pytest.fixture
+def registry():
+    reg = build_registry(entry_points=False)
+    reg.add("sensors", CountingSensor, "test", "0")
+    return reg
+
+
+def spec(tmp_path, sensor="state", extra=""):
+    path = tmp_path / "spec.yaml"
+    path.write_text(SPEC.replace("SENSOR", sensor) + extra)
+    return path
+
+
+def quiet(msg):
+    pass
+
+
+def test_each_pose_is_observed_once(tmp_path, registry):
+    CountingSensor.seen = 0
+    loaded = load_spec(spec(tmp_path, "counting"), registry=registry)
+    (r,) = verify(loaded, tmp_path / "out", workers=1, log=quiet)
+    assert CountingSensor.seen == 17 * 12  # (x, th) poses, not 17 * 13 * 12 states
+    # The observed x drives the law: the control at each node is -0.5 x, whatever y.
+    X = np.meshgrid(*r.variant.sample_grid.coordinates, indexing="ij")[0]
+    np.testing.assert_allclose(r.sampled["controls"][..., 0], -0.5 * X)
+
+
+def test_plan_round_trips_to_grid_order():
+    g = Grid((Axis("a", 0, 1, 3), Axis("b", 0, 1, 4), Axis("c", 0, 1, 5)))
+    plan = Plan.make(g, ("a", "c"), batch_size=8)
+    rows = []
+    for b in range(plan.n_batches):
+        _, states = plan.batch_states(b)
+        rows.append(states.reshape(-1, plan.per_pose, 3))
+    assembled = plan.to_grid(np.concatenate(rows))
+    expected = g.states().reshape(3, 4, 5, 3)
+    np.testing.assert_array_equal(assembled, expected)
+
+
+def test_store_is_reused_and_resumes_what_is_missing(tmp_path):
+    logs = []
+    loaded = load_spec(spec(tmp_path))
+    (first,) = verify(loaded, tmp_path / "out", workers=1, log=logs.append)
+    (store,) = (tmp_path / "out" / "fields").glob("field-*.h5")
+    (again,) = verify(loaded, tmp_path / "out", workers=1, log=logs.append)
+    assert again.reused_field and any("field reused" in m for m in logs)
+    # Lose some batches, as a killed run would, and check only those are redone, bit for bit.
+    with h5py.File(store, "r+") as fh:
+        n = fh["done"].shape[0]
+        fh["done"][1 : n - 1] = 0
+        fh["field"][5:10] = 0
+    logs.clear()
+    (resumed,) = verify(loaded, tmp_path / "out", workers=1, log=logs.append)
+    assert any(f"resuming: 2 of {n} batches" in m for m in logs)
+    np.testing.assert_array_equal(resumed.sampled["field"], first.sampled["field"])
+    np.testing.assert_array_equal(resumed.solution.value, first.solution.value)
+
+
+def test_a_changed_spec_does_not_reuse_the_field(tmp_path):
+    loaded = load_spec(spec(tmp_path))
+    verify(loaded, tmp_path / "out", workers=1, log=quiet)
+    logs = []
+    changed = load_spec(spec(tmp_path), ["system.parameters.v=1.5"])
+    verify(changed, tmp_path / "out", workers=1, log=logs.append)
+    assert not any("reused" in m for m in logs)
+    assert len(list((tmp_path / "out" / "fields").glob("field-*.h5"))) == 2
+    # The horizon does not change the field: that one is reused.
+    logs.clear()
+    verify(load_spec(spec(tmp_path), ["analysis.horizon=0.5"]), tmp_path / "out", workers=1, log=logs.append)
+    assert any("reused" in m for m in logs)
+
+
+def test_two_workers_give_the_same_field_as_one(tmp_path):
+    loaded = load_spec(spec(tmp_path))
+    (one,) = verify(loaded, tmp_path / "a", workers=1, log=quiet)
+    (two,) = verify(loaded, tmp_path / "b", workers=2, log=quiet)
+    np.testing.assert_array_equal(one.sampled["field"], two.sampled["field"])
+    np.testing.assert_array_equal(one.solution.value, two.solution.value)
+
+
+def test_nan_in_the_dynamics_names_the_states(tmp_path):
+    path = spec(tmp_path)
+    path.write_text(path.read_text().replace("y: v * sin(th)", "y: v * sin(th) / (x - 0.5)"))
+    with pytest.raises(UserError, match=r"NaN or infinity at \d+ state\(s\), e.g. at x=0.5"):
+        verify(load_spec(path), tmp_path / "out", workers=1, log=quiet)
+
+
+def test_variants_are_solved_side_by_side(tmp_path):
+    extra = "variants:\n  fast: {system: {parameters: {v: 2.0}}}\n"
+    results = verify(load_spec(spec(tmp_path, extra=extra)), tmp_path / "out", workers=1, log=quiet)
+    assert [r.variant.name for r in results] == ["nominal", "fast"]
+    slow, fast = results
+    assert fast.failing.sum() > slow.failing.sum()  # faster robots reach the boundary from farther
+    with h5py.File(tmp_path / "out" / "results.h5") as fh:
+        assert set(fh) == {"nominal", "fast"}

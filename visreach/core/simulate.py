@@ -1,0 +1,106 @@
+"""Closed-loop rollouts with the real sensor and policy at every step (no grid interpolation)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .expr import BatchFunction
+from .loader import Variant, set_conditions
+
+
+@dataclass(frozen=True)
+class Rollout:
+    times: np.ndarray  # [T]
+    states: np.ndarray  # [T, B, n]
+    controls: np.ndarray  # [T, B, m]
+    failed: np.ndarray  # [B] bool
+    failure_time: np.ndarray  # [B], NaN where it did not fail
+    observations: list | None = None  # per step, [B, ...], when kept
+
+
+class ClosedLoop:
+    """x' = f(x, pi(S(x))) with the variant's own plugins, in this process."""
+
+    def __init__(self, variant: Variant):
+        self.variant = variant
+        s = variant.system
+        self.sensor = variant.sensor.create(s)
+        self.policy = variant.policy.create(s)
+        self.dynamics = variant.dynamics.create(s)
+        self.pose_index = [s.states.index(n) for n in s.depends_on]
+        conditions = set_conditions(variant.spec)
+        kind = variant.spec.analysis.type
+        texts = [variant.spec.goal] if kind == "brat" else [variant.spec.failure]
+        self._target = BatchFunction(texts, s.states, s.parameters, condition=True)
+        obstacles = [t for k, t in conditions.items() if k[0] == "obstacles"]
+        self._obstacle = BatchFunction(obstacles, s.states, s.parameters, condition=True) if obstacles else None
+
+    def control(self, states: np.ndarray, keep: list | None = None) -> np.ndarray:
+        observations = self.sensor.observe(states[:, self.pose_index])
+        if keep is not None:
+            keep.append(observations)
+        action = self.policy.act(self.policy.encode(observations), states)
+        return np.asarray(action.controls, dtype=np.float64).reshape(states.shape[0], -1)
+
+    def derivative(self, states: np.ndarray, keep: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+        u = self.control(states, keep)
+        return np.asarray(self.dynamics.f(states, u), dtype=np.float64), u
+
+    def failing(self, states: np.ndarray) -> np.ndarray:
+        """True where a state counts as failed: in the failure set (brt) or in an obstacle (brat)."""
+        if self.variant.spec.analysis.type == "brat":
+            if self._obstacle is None:
+                return np.zeros(states.shape[0], bool)
+            return self._obstacle(states).min(axis=1) <= 0
+        return self._target(states).min(axis=1) <= 0
+
+    def reached_goal(self, states: np.ndarray) -> np.ndarray:
+        return self._target(states).min(axis=1) <= 0
+
+    def rollout(self, x0: np.ndarray, horizon: float, dt: float, keep_observations: bool = False,
+                hold: bool = False) -> Rollout:
+        """RK4 from each row of x0. hold=True keeps the control fixed over each step (one
+        observation per step, like a camera at 1/dt Hz); otherwise the policy is queried at every
+        RK stage, which matches the continuous-time feedback that the tube assumes."""
+        x = np.array(x0, dtype=np.float64, copy=True)
+        steps = int(np.ceil(horizon / dt - 1e-9))
+        times, xs, us = [0.0], [x.copy()], []
+        kept = [] if keep_observations else None
+        failed = self.failing(x)
+        t_fail = np.where(failed, 0.0, np.nan)
+        done = failed.copy()
+        if self.variant.spec.analysis.type == "brat":
+            done |= self.reached_goal(x)
+        for k in range(steps):
+            h = min(dt, horizon - k * dt)
+            k1, u = self.derivative(x, kept)
+            if hold:
+                f = lambda s: np.asarray(self.dynamics.f(s, u))  # noqa: E731
+                k2 = f(x + 0.5 * h * k1)
+                k3 = f(x + 0.5 * h * k2)
+                k4 = f(x + h * k3)
+            else:
+                k2, _ = self.derivative(x + 0.5 * h * k1)
+                k3, _ = self.derivative(x + 0.5 * h * k2)
+                k4, _ = self.derivative(x + h * k3)
+            step = h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            x = np.where(done[:, None], x, x + step)  # finished rollouts stay where they ended
+            us.append(u)
+            times.append(times[-1] + h)
+            xs.append(x.copy())
+            now = self.failing(x) & ~done
+            t_fail[now] = times[-1]
+            failed |= now
+            done |= now
+            if self.variant.spec.analysis.type == "brat":
+                done |= self.reached_goal(x)
+        us.append(us[-1] if us else np.zeros((x.shape[0], len(self.variant.system.controls))))
+        if self.variant.spec.analysis.type == "brat":
+            failed = failed | ~self.reached_goal(x)  # neither reached the goal nor crashed: still a failure
+        return Rollout(np.array(times), np.stack(xs), np.stack(us), failed, t_fail, kept)
+
+    def close(self) -> None:
+        for p in (self.sensor, self.policy, self.dynamics):
+            p.close()
