@@ -63,7 +63,7 @@ def test_network_is_128_16_8_8_2_relu():
 def test_weights_round_trip_and_default_gains(tmp_path, net):
     p = policy(tmp_path)
     obs = images()
-    act = p.act(obs, states())
+    act = p.run(obs, states())
     assert isinstance(act, Action)
     with torch.no_grad():
         est = net(preprocess(obs)).double().numpy()
@@ -77,13 +77,13 @@ def test_weights_round_trip_and_default_gains(tmp_path, net):
 
 def test_gains_law_and_batches(tmp_path, net):
     obs = images(10)
-    base = policy(tmp_path).act(obs, states(10))
+    base = policy(tmp_path).run(obs, states(10))
     est = np.column_stack([base.diagnostics["cte"], base.diagnostics["he"]])
-    g = policy(tmp_path, gains={"cte": -1.0, "he": 0.5}, batch_size=3).act(obs, states(10))
+    g = policy(tmp_path, gains={"cte": -1.0, "he": 0.5}, batch_size=3).run(obs, states(10))
     np.testing.assert_allclose(g.controls[:, 0], -est[:, 0] + 0.5 * est[:, 1], atol=1e-9)
     # a law may also use the true states and the parameters
     law = policy(tmp_path, law={"phi": "clip(-0.74 * cte - 0.44 * he, -10, 10) + 0 * px + v - L"})
-    out = law.act(obs, states(10))
+    out = law.run(obs, states(10))
     np.testing.assert_allclose(out.controls[:, 0], np.clip(-0.74 * est[:, 0] - 0.44 * est[:, 1], -10, 10), atol=1e-9)
     np.testing.assert_allclose(out.diagnostics["cte"], est[:, 0])
 
@@ -97,7 +97,7 @@ def test_absolute_and_crop_config(tmp_path, net):
     obs = images(3)
     with torch.no_grad():
         want = net(preprocess(obs, crop=(0, 0, 128, 64))).numpy()
-    np.testing.assert_allclose(p.act(obs, states(3)).diagnostics["cte"], want[:, 0], atol=1e-6)
+    np.testing.assert_allclose(p.run(obs, states(3)).diagnostics["cte"], want[:, 0], atol=1e-6)
 
 
 def test_config_validation():
@@ -196,7 +196,7 @@ def test_nan_weights(tmp_path, net):
 
 def test_wrapped_state_dict_is_accepted(tmp_path, net):
     torch.save({"state_dict": net.state_dict(), "epoch": 3}, tmp_path / "ckpt.pt")
-    act = policy(tmp_path, weights="ckpt.pt").act(images(2), states(2))
+    act = policy(tmp_path, weights="ckpt.pt").run(images(2), states(2))
     assert act.controls.shape == (2, 1)
 
 
@@ -219,7 +219,7 @@ def test_law_errors_name_the_control(tmp_path, net):
 def test_controls_follow_system_order(tmp_path, net):
     obs = images(4)
     p = policy(tmp_path, controls=("a", "b", "c"), law={"c": "3 + 0 * cte", "a": "he", "b": "px + v"})
-    act = p.act(obs, states(4))
+    act = p.run(obs, states(4))
     assert act.controls.shape == (4, 3)
     np.testing.assert_allclose(act.controls[:, 0], act.diagnostics["he"])
     np.testing.assert_allclose(act.controls[:, 1], states(4)[:, 0] + 5.0)
@@ -231,3 +231,48 @@ def test_registered_by_hookimpl():
     tiny_taxinet.register_policies(got.append)
     assert got == [TinyTaxiNetPolicy] and TinyTaxiNetPolicy.name == "tiny-taxinet"
     assert hasattr(tiny_taxinet.register_policies, "visreach_impl")
+
+
+def test_encode_once_act_per_state(tmp_path, net):
+    """The engine encodes each image once and repeats the estimates for the states that share it."""
+    p = policy(tmp_path, law={"phi": "-0.74 * cte - 0.44 * he + 0.1 * py"})
+    obs = images(2)
+    feats = p.encode(obs)
+    assert feats.shape == (2, 2) and feats.dtype == np.float64
+    with torch.no_grad():
+        np.testing.assert_allclose(feats, net(preprocess(obs)).double().numpy(), atol=1e-6)
+    rep = np.repeat(feats, 3, axis=0)
+    st = np.column_stack([np.zeros(6), np.arange(6.0), np.zeros(6)])
+    act = p.act(rep, st)
+    np.testing.assert_allclose(act.controls[:, 0], -0.74 * rep[:, 0] - 0.44 * rep[:, 1] + 0.1 * st[:, 1])
+    np.testing.assert_allclose(act.diagnostics["cte"], rep[:, 0])
+    with pytest.raises(ValueError):
+        p.act(obs, st)  # images are not estimates
+
+
+def test_check_validates_without_building(tmp_path, net):
+    cfg = TinyTaxiNetPolicy.Config(weights="net.pt")
+    TinyTaxiNetPolicy.check(cfg, system(tmp_path))
+    assert TinyTaxiNetPolicy.diagnostics_for(cfg) == ("cte", "he")
+    with pytest.raises(UserError, match=r"^policy\.config\.weights: the weights file .*nope\.pt does not exist"):
+        TinyTaxiNetPolicy.check(TinyTaxiNetPolicy.Config(weights="nope.pt"), system(tmp_path))
+    with pytest.raises(UserError, match=r"^policy\.config\.law: 'psi' is not a control"):
+        TinyTaxiNetPolicy.check(TinyTaxiNetPolicy.Config(weights="net.pt", law={"psi": "cte"}), system(tmp_path))
+    from visreach.core.expr import ExpressionError
+
+    with pytest.raises(ExpressionError) as e:
+        TinyTaxiNetPolicy.check(TinyTaxiNetPolicy.Config(weights="net.pt", law={"phi": "cte +"}), system(tmp_path))
+    assert e.value.where == "policy.config.law.phi"
+
+
+def test_both_policies_register_through_pluggy():
+    from visreach.core.registry import build_registry
+
+    reg = build_registry(
+        entry_points=False,
+        builtins=("visreach.plugins.policies.estimator", "visreach.plugins.policies.tiny_taxinet"),
+    )
+    from visreach.plugins.policies.estimator import TorchEstimatorPolicy
+
+    assert reg.get("policies", "tiny-taxinet").cls is TinyTaxiNetPolicy
+    assert reg.get("policies", "torch-estimator").cls is TorchEstimatorPolicy

@@ -13,6 +13,8 @@ from visreach.plugins.policies import estimator
 from visreach.plugins.policies.estimator import TorchEstimatorPolicy
 from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy
 
+pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit:DeprecationWarning")
+
 
 def system(spec_dir, controls=("phi",)):
     return System(
@@ -52,7 +54,7 @@ def obs_states(n=5):
 def test_estimates_law_and_diagnostics(tmp_path, affine):
     p = make(tmp_path, model=affine, estimates=["cte", "he"], law={"phi": "-0.74 * cte - 0.44 * he"}, batch_size=2)
     obs, st = obs_states()
-    act = p.act(obs, st)
+    act = p.run(obs, st)
     cte, he = 2 * obs[:, 0] + obs[:, 2], -obs[:, 1]
     np.testing.assert_allclose(act.diagnostics["cte"], cte)
     np.testing.assert_allclose(act.diagnostics["he"], he)
@@ -64,7 +66,7 @@ def test_controls_in_system_order_with_states_and_parameters(tmp_path, affine):
     p = make(tmp_path, controls=("a", "b"), model=affine, estimates=["e1", "e2"],
              law={"b": "e1 - px", "a": "v * e2 + 1"})
     obs, st = obs_states()
-    act = p.act(obs, st)
+    act = p.run(obs, st)
     np.testing.assert_allclose(act.controls[:, 0], 5.0 * -obs[:, 1] + 1)
     np.testing.assert_allclose(act.controls[:, 1], 2 * obs[:, 0] + obs[:, 2] - st[:, 0])
 
@@ -90,13 +92,13 @@ def test_law_errors(tmp_path, affine):
 def test_output_count_mismatch(tmp_path, affine):
     p = make(tmp_path, model=affine, estimates=["only"], law={"phi": "only"})
     with pytest.raises(UserError, match=r"returned shape \[5, 2\] .* expected \[5, 1\] for the estimates \['only'\]"):
-        p.act(*obs_states())
+        p.run(*obs_states())
 
 
 def test_network_failure_is_user_error(tmp_path, affine):
     p = make(tmp_path, model=affine, estimates=["a", "b"], law={"phi": "a"})
     with pytest.raises(UserError, match=r"failed on input of shape \[4, 1\]"):
-        p.act(np.zeros((4, 1)), obs_states(4)[1])
+        p.run(np.zeros((4, 1)), obs_states(4)[1])
 
 
 def test_bad_model_files(tmp_path, affine):
@@ -120,8 +122,8 @@ def test_tiny_taxinet_preprocess_shares_the_policy(tmp_path):
     st = obs_states(4)[1]
     crop = (10, 20, 290, 140)
     a = make(tmp_path, model="ts.pt", preprocess="tiny-taxinet", crop=crop, estimates=["cte", "he"],
-             law={"phi": "-0.74 * cte - 0.44 * he"}).act(imgs, st)
-    b = TinyTaxiNetPolicy(TinyTaxiNetPolicy.Config(weights="w.pt", crop=crop), system(tmp_path)).act(imgs, st)
+             law={"phi": "-0.74 * cte - 0.44 * he"}).run(imgs, st)
+    b = TinyTaxiNetPolicy(TinyTaxiNetPolicy.Config(weights="w.pt", crop=crop), system(tmp_path)).run(imgs, st)
     np.testing.assert_allclose(a.controls, b.controls, atol=1e-6)
     np.testing.assert_allclose(a.diagnostics["he"], b.diagnostics["he"], atol=1e-6)
 
@@ -151,7 +153,7 @@ def test_exported_program_model(tmp_path):
     torch.export.save(program, tmp_path / "affine.pt2")
     p = make(tmp_path, model="affine.pt2", estimates=["cte", "he"], law={"phi": "cte + he"}, batch_size=3)
     obs, st = obs_states(5)
-    np.testing.assert_allclose(p.act(obs, st).controls[:, 0], 2 * obs[:, 0] + obs[:, 2] - obs[:, 1])
+    np.testing.assert_allclose(p.run(obs, st).controls[:, 0], 2 * obs[:, 0] + obs[:, 2] - obs[:, 1])
     (tmp_path / "bad.pt2").write_bytes(b"not an archive")
     with pytest.raises(UserError, match=r"bad\.pt2 is not an exported program"):
         make(tmp_path, model="bad.pt2", estimates=["a"], law={"phi": "a"})

@@ -67,8 +67,8 @@ def _crop(x: torch.Tensor, crop: Crop | None, what: str) -> torch.Tensor:
     h, w = x.shape[-2:]
     if not (0 <= left < right <= w and 0 <= top < bottom <= h):
         raise UserError(
-            f"{what}: the crop box (left, top, right, bottom) = {tuple(crop)} does not fit in the "
-            f"{w}x{h} (width x height) image"
+            f"policy.config.crop: the crop box (left, top, right, bottom) = {tuple(crop)} does not fit in "
+            f"the {w}x{h} (width x height) image of the sensor"
         )
     return x[..., top:bottom, left:right]
 
@@ -165,7 +165,7 @@ def load_model(path: Path, device: torch.device) -> torch.nn.Module:
     """A user's network from `path`: TorchScript (torch.jit.save), or an exported program
     (torch.export.save, a `.pt2` file, exported with a dynamic batch dimension). Every failure is a
     UserError naming the file."""
-    _existing_file(path, "the model file")
+    _existing_file(path, "policy.config.model: the model file")
     if path.suffix == ".pt2":
         try:
             with warnings.catch_warnings():
@@ -178,7 +178,7 @@ def load_model(path: Path, device: torch.device) -> torch.nn.Module:
             return program.module().to(device)
         except Exception as exc:
             raise UserError(
-                f"the model file {path} is not an exported program ({_first_line(exc)}); save one with "
+                f"policy.config.model: the model file {path} is not an exported program ({_first_line(exc)}); save one with "
                 "torch.export.save(torch.export.export(net, (example,), dynamic_shapes=...), path)"
             ) from None
     try:
@@ -187,7 +187,7 @@ def load_model(path: Path, device: torch.device) -> torch.nn.Module:
             model = torch.jit.load(str(path), map_location=device)
     except Exception as exc:  # torch raises RuntimeError, ValueError, zip errors, ... for bad files
         raise UserError(
-            f"the model file {path} is not a TorchScript network ({_first_line(exc)}); save one with "
+            f"policy.config.model: the model file {path} is not a TorchScript network ({_first_line(exc)}); save one with "
             "torch.jit.save(torch.jit.script(net), path), or an exported program as a .pt2 file "
             "(a state_dict needs a built-in architecture, such as the tiny-taxinet policy's)"
         ) from None
@@ -278,88 +278,114 @@ class _Base(BaseModel):
 class EstimatorPolicy(Policy):
     """Network estimates from observations, then controls = law(estimates, states, parameters).
 
-    Subclasses set up `self.network` (a callable torch module), `self.preprocess_name`,
-    `self.estimates` and call `self._setup_law(law)`.
+    `encode` runs the preprocessing and the network once per rendered image and gives the estimates
+    [B, E]; `act` evaluates the law on the estimates and the true states, and returns the estimates
+    as diagnostics. Subclasses supply `load_network`, `preprocess_of`, `estimates_of` and `law_of`
+    (classmethods of the config, so `check` can validate a spec without building the policy).
     """
 
     diagnostics: ClassVar[tuple[str, ...]] = ()
 
-    def _setup(
-        self,
-        network: torch.nn.Module,
-        preprocess: str,
-        estimates: Sequence[str],
-        law: Mapping[str, object],
-        source: str,
-    ) -> None:
-        cfg = self.config
-        if getattr(cfg, "threads", None):
-            torch.set_num_threads(int(cfg.threads))
-        self.device = _device(cfg.device)
-        self.network = network.to(self.device)
-        try:
-            self.network.eval()
-        except NotImplementedError:  # exported programs' modules have no train/eval modes
-            pass
-        self.source = source  # what to name in errors: the model or weights file
-        self.preprocess_name = preprocess
-        self.preprocess = PREPROCESSORS[preprocess]
-        if preprocess == "none" and cfg.crop is not None:
-            raise UserError(f"{self.name}: crop needs an image preprocessing (image or tiny-taxinet), not 'none'")
-        self.crop = tuple(cfg.crop) if cfg.crop is not None else None
-        self.estimates = tuple(estimates)
-        # Instance attribute: the estimate names are this policy's diagnostics.
-        self.diagnostics = self.estimates
-        self._setup_law(law)
+    # -- what a subclass supplies ------------------------------------------------------------
 
-    def _setup_law(self, law: Mapping[str, object]) -> None:
-        system = self.system
-        estimates = self.estimates
+    @classmethod
+    def load_network(cls, config, system: System) -> tuple[torch.nn.Module, str]:
+        """(network, the file it came from) -- raise UserError naming the file if it is bad."""
+        raise NotImplementedError
+
+    @classmethod
+    def preprocess_of(cls, config) -> str:
+        return config.preprocess
+
+    @classmethod
+    def estimates_of(cls, config) -> tuple[str, ...]:
+        return tuple(config.estimates)
+
+    @classmethod
+    def law_of(cls, config, system: System) -> Mapping[str, object]:
+        return dict(config.law)
+
+    @classmethod
+    def diagnostics_for(cls, config) -> tuple[str, ...]:
+        """The diagnostics this config gives: the estimate names."""
+        return cls.estimates_of(config)
+
+    # -- validation --------------------------------------------------------------------------
+
+    @classmethod
+    def compile(cls, config, system: System) -> BatchFunction:
+        """The law over (estimates..., states...) with the parameters folded in; UserError if bad."""
+        estimates = cls.estimates_of(config)
+        law = cls.law_of(config, system)
+        where = "policy.config.estimates"
         for e in estimates:
             if not _NAME.match(e):
-                raise UserError(f"{self.name}: the estimate name {e!r} is not a valid name")
+                raise UserError(f"{where}: the estimate name {e!r} is not a valid name")
         if len(set(estimates)) != len(estimates):
-            raise UserError(f"{self.name}: the estimate names {list(estimates)} repeat a name")
+            raise UserError(f"{where}: the estimate names {list(estimates)} repeat a name")
         for e in estimates:
             if e in system.states:
                 raise UserError(
-                    f"{self.name}: the estimate {e!r} has the name of a state; name estimates apart from "
+                    f"{where}: the estimate {e!r} has the name of a state; name estimates apart from "
                     f"the states ({', '.join(system.states)}) so the law can tell them apart"
                 )
             if e in system.parameters:
-                raise UserError(f"{self.name}: the estimate {e!r} has the name of a parameter")
+                raise UserError(f"{where}: the estimate {e!r} has the name of a parameter")
+        if cls.preprocess_of(config) == "none" and config.crop is not None:
+            raise UserError("policy.config.crop: crop needs an image preprocessing (image or tiny-taxinet), not 'none'")
         unknown = [c for c in law if c not in system.controls]
         if unknown:
             raise UserError(
-                f"{self.name}: law: {', '.join(map(repr, unknown))} "
+                f"policy.config.law: {', '.join(map(repr, unknown))} "
                 f"{'is not a control' if len(unknown) == 1 else 'are not controls'} of the system "
                 f"(controls: {', '.join(system.controls) or 'none'})"
             )
         missing = [c for c in system.controls if c not in law]
         if missing:
             raise UserError(
-                f"{self.name}: law: no expression for the control{'s' if len(missing) > 1 else ''} "
+                f"policy.config.law: no expression for the control{'s' if len(missing) > 1 else ''} "
                 f"{', '.join(map(repr, missing))} (the law needs one expression per control: "
                 f"{', '.join(system.controls)})"
             )
-        ordered = {c: law[c] for c in system.controls}
+        return BatchFunction(
+            [law[c] for c in system.controls],
+            inputs=list(estimates) + list(system.states),
+            parameters=system.parameters,
+            where=[f"policy.config.law.{c}" for c in system.controls],
+        )
+
+    @classmethod
+    def check(cls, config, system: System) -> None:
+        cls.compile(config, system)
+        _device(config.device)
+        cls.load_network(config, system)
+
+    # -- building ------------------------------------------------------------------------------
+
+    def __init__(self, config, system: System):
+        super().__init__(config, system)
+        self.law = self.compile(config, system)
+        if getattr(config, "threads", None):
+            torch.set_num_threads(int(config.threads))
+        self.device = _device(config.device)
+        network, self.source = self.load_network(config, system)  # source: the file, named in errors
+        self.network = network.to(self.device)
         try:
-            self.law = BatchFunction(
-                ordered,
-                inputs=list(estimates) + list(system.states),
-                parameters=system.parameters,
-                where=[f"{self.name}: law.{c}" for c in system.controls],
-            )
-        except ExpressionError:
-            raise
-        except Exception as exc:  # pragma: no cover - CasADi surprises
-            raise UserError(f"{self.name}: the law cannot be compiled: {exc}") from None
+            self.network.eval()
+        except NotImplementedError:  # exported programs' modules have no train/eval modes
+            pass
+        self.preprocess_name = self.preprocess_of(config)
+        self.preprocess = PREPROCESSORS[self.preprocess_name]
+        self.crop = tuple(config.crop) if config.crop is not None else None
+        self.estimates = self.estimates_of(config)
+        # The estimate names are this policy's diagnostics (the instance's; see diagnostics_for).
+        self.diagnostics = self.estimates
 
     # -- running ---------------------------------------------------------------------------
 
     @torch.inference_mode()
-    def estimate(self, observations: np.ndarray) -> np.ndarray:
-        """observations [B, ...] -> estimates [B, len(estimates)] (float64)."""
+    def encode(self, observations: np.ndarray) -> np.ndarray:
+        """observations [B, ...] -> estimates [B, len(estimates)] (float64), once per image."""
         n = len(observations)
         out = np.empty((n, len(self.estimates)), dtype=np.float64)
         bs = int(self.config.batch_size)
@@ -391,16 +417,25 @@ class EstimatorPolicy(Policy):
             out[start : start + x.shape[0]] = y.detach().to("cpu", torch.float64).numpy()
         return out
 
-    def act(self, observations: np.ndarray, states: np.ndarray) -> Action:
+    estimate = encode
+
+    def act(self, features: np.ndarray, states: np.ndarray) -> Action:
+        """features: the estimates from `encode` [B, E]; states [B, n] -> controls [B, m]."""
+        est = np.asarray(features, dtype=np.float64)
         states = np.asarray(states, dtype=np.float64)
-        if states.ndim != 2 or states.shape[1] != len(self.system.states):
-            raise ValueError(f"expected states [B, {len(self.system.states)}], got {states.shape}")
-        if len(observations) != states.shape[0]:
-            raise ValueError(f"{len(observations)} observations for {states.shape[0]} states")
-        est = self.estimate(observations)
+        if est.ndim != 2 or est.shape[1] != len(self.estimates):
+            raise ValueError(
+                f"{self.name}: act takes the estimates from encode [B, {len(self.estimates)}], got {est.shape}"
+            )
+        if states.ndim != 2 or states.shape != (est.shape[0], len(self.system.states)):
+            raise ValueError(f"expected states [{est.shape[0]}, {len(self.system.states)}], got {states.shape}")
         controls = self.law(np.concatenate([est, states], axis=1))
         diagnostics = {name: est[:, i].copy() for i, name in enumerate(self.estimates)}
         return Action(controls=controls, diagnostics=diagnostics)
+
+    def run(self, observations: np.ndarray, states: np.ndarray) -> Action:
+        """encode then act: observations [B, ...] and states [B, n] -> Action."""
+        return self.act(self.encode(observations), states)
 
 
 class TorchEstimatorConfig(_Base):
@@ -426,12 +461,10 @@ class TorchEstimatorPolicy(EstimatorPolicy):
     name = "torch-estimator"
     Config = TorchEstimatorConfig
 
-    def __init__(self, config: TorchEstimatorConfig, system: System):
-        super().__init__(config, system)
+    @classmethod
+    def load_network(cls, config: TorchEstimatorConfig, system: System):
         path = resolve_path(config.model, system)
-        device = _device(config.device)
-        network = load_model(path, device)
-        self._setup(network, config.preprocess, config.estimates, config.law, source=str(path))
+        return load_model(path, _device(config.device)), str(path)
 
 
 @hookimpl

@@ -54,18 +54,27 @@ class TinyTaxiNetPolicy(EstimatorPolicy):
     Config = TinyTaxiNetConfig
     diagnostics = OUTPUTS
 
-    def __init__(self, config: TinyTaxiNetConfig, system: System):
-        super().__init__(config, system)
+    @classmethod
+    def load_network(cls, config: TinyTaxiNetConfig, system: System):
         path = resolve_path(config.weights, system)
-        network = load_state_dict(path, TinyTaxiNet(), what="tiny-taxinet: the weights file")
+        return load_state_dict(path, TinyTaxiNet(), what="policy.config.weights: the weights file"), str(path)
+
+    @classmethod
+    def preprocess_of(cls, config) -> str:
+        return "tiny-taxinet"
+
+    @classmethod
+    def estimates_of(cls, config) -> tuple[str, ...]:
+        return OUTPUTS
+
+    @classmethod
+    def law_of(cls, config: TinyTaxiNetConfig, system: System):
         if config.law is not None:
-            law = dict(config.law)
-        else:
-            gains = config.gains or Gains()
-            if len(system.controls) != 1:
-                raise UserError(
-                    f"tiny-taxinet: gains steer one control, but the system has {len(system.controls)} "
-                    f"({', '.join(system.controls) or 'none'}); give a law with one expression per control"
-                )
-            law = {system.controls[0]: f"{_number(gains.cte)} * cte + {_number(gains.he)} * he"}
-        self._setup(network, "tiny-taxinet", OUTPUTS, law, source=str(path))
+            return dict(config.law)
+        gains = config.gains or Gains()
+        if len(system.controls) != 1:
+            raise UserError(
+                f"policy.config.gains: gains steer one control, but the system has {len(system.controls)} "
+                f"({', '.join(system.controls) or 'none'}); give a law with one expression per control"
+            )
+        return {system.controls[0]: f"{_number(gains.cte)} * cte + {_number(gains.he)} * he"}

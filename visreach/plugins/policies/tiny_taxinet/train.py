@@ -33,6 +33,11 @@ STATES = ("px", "py", "theta")
 # Slightly wider than the verification box px [-11, 11], py [100, 250], theta [-30, 30] so the
 # network is not extrapolating at its edges.
 DEFAULT_RANGES = {"px": (-12.0, 12.0), "py": (95.0, 255.0), "theta": (-32.0, 32.0)}
+VERIFY_BOX = {"px": (-11.0, 11.0), "py": (100.0, 250.0), "theta": (-30.0, 30.0)}
+
+
+def _round(d: dict[str, float], digits: int = 4) -> dict[str, float]:
+    return {k: round(float(v), digits) for k, v in d.items()}
 
 
 # -- data ---------------------------------------------------------------------------------------
@@ -216,6 +221,18 @@ def _parse(argv: Sequence[str] | None):
     return p.parse_args(argv)
 
 
+def _without_data(argv: list[str]) -> list[str]:
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--data":
+            skip = True
+        elif not a.startswith("--data="):
+            out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parse(argv)
     if args.samples < 10:
@@ -229,25 +246,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     crop = tuple(args.crop) if args.crop else None
 
     features = None
+    cached_render_s = None
     if args.data and args.data.exists():
         cached = np.load(args.data)
         if cached["states"].shape == states.shape and np.allclose(cached["states"], states) and json.loads(
             str(cached["meta"])
         ) == {"sensor": sensor_config, "crop": crop and list(crop)}:
             features = cached["features"]
+            cached_render_s = float(cached["render_seconds"]) if "render_seconds" in cached else None
             print(f"read {len(features)} rendered samples from {args.data}")
     t_render = time.perf_counter()
     sensor_full = None
     if features is None:
         print(f"rendering {args.samples} images (time_of_day {args.time_of_day}, {args.workers} worker(s)) ...", flush=True)
         features = render_features(states, sensor_config, crop, workers=args.workers)
+        render_s = time.perf_counter() - t_render
+        print(f"rendered in {render_s:.0f} s", flush=True)
         if args.data:
             args.data.parent.mkdir(parents=True, exist_ok=True)
             np.savez_compressed(
-                args.data, states=states, features=features,
+                args.data, states=states, features=features, render_seconds=render_s,
                 meta=json.dumps({"sensor": sensor_config, "crop": crop and list(crop)}),
             )
-    render_s = time.perf_counter() - t_render
+    else:
+        render_s = cached_render_s if cached_render_s is not None else time.perf_counter() - t_render
     try:
         from visreach.plugins.sensors.sapien_runway import RunwaySensor
 
@@ -267,15 +289,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     train_err = rmse(result.model, train_x, train_y)
     val_err = rmse(result.model, val_x, val_y)
     spread = {name: float(v) for name, v in zip(OUTPUTS, y.std(0))}
+    val_states = states[:n_val]
+    inside = np.all([(val_states[:, i] >= lo) & (val_states[:, i] <= hi)
+                     for i, (lo, hi) in enumerate(VERIFY_BOX.values())], axis=0)
+    box_err = rmse(result.model, val_x[inside], val_y[inside]) if inside.any() else None
     print(f"best epoch {result.best_epoch}")
     print(f"train RMSE: cte {train_err['cte']:.3f} m, he {train_err['he']:.3f} deg")
     print(f"val   RMSE: cte {val_err['cte']:.3f} m, he {val_err['he']:.3f} deg")
+    if box_err:
+        print(f"val   RMSE inside px [-11, 11], py [100, 250], theta [-30, 30] ({int(inside.sum())} samples): "
+              f"cte {box_err['cte']:.3f} m, he {box_err['he']:.3f} deg")
     print(f"(label spread: cte {spread['cte']:.2f} m, he {spread['he']:.2f} deg)")
 
     out: Path = args.out
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.save(result.model.state_dict(), out)
-    total_s = time.perf_counter() - t_start
+    total_s = time.perf_counter() - t_start + (render_s if cached_render_s is not None else 0.0)
     meta = {
         "network": "TinyTaxiNet " + "-".join(map(str, LAYERS)) + " fully connected ReLU",
         "outputs": {"cte": "m", "he": "deg"},
@@ -290,12 +319,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             "epochs": args.epochs, "best_epoch": result.best_epoch, "batch_size": args.batch_size,
             "threads": args.threads,
         },
-        "rmse": {"train": train_err, "validation": val_err},
-        "label_std": spread,
+        "rmse": {"train": _round(train_err), "validation": _round(val_err),
+                 "validation_in_verification_box": _round(box_err) if box_err else None},
+        "verification_box": {k: list(v) for k, v in VERIFY_BOX.items()},
+        "label_std": _round(spread),
         "seconds": {"render": round(render_s, 1), "train": round(train_s, 1), "total": round(total_s, 1)},
         "versions": {"torch": torch.__version__, "python": platform.python_version()},
+        # --data (a render cache) does not change the result, so it is left out of the command
         "command": "python -m visreach.plugins.policies.tiny_taxinet.train " + " ".join(
-            sys.argv[1:] if argv is None else list(argv)
+            _without_data(sys.argv[1:] if argv is None else list(argv))
         ),
     }
     meta_path = out.with_suffix(".json")
