@@ -165,7 +165,23 @@ def render(spec, at, variant, out, overrides):
         click.echo(f"the {v.sensor.name!r} sensor observes {obs.tolist()} at {at} (not an image)")
 
 
+def _attach_commands() -> None:
+    """Commands that live beside the modules they drive register themselves on the group."""
+    import importlib
+
+    for module in COMMAND_MODULES:
+        try:
+            importlib.import_module(module).register(cli)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+
+
+COMMAND_MODULES = ("visreach.core.report.commands",)
+
+
 def main(argv: list[str] | None = None) -> None:
+    _attach_commands()
     debug = os.environ.get("VISREACH_DEBUG", "") not in ("", "0")
     try:
         cli.main(args=argv, prog_name="visreach", standalone_mode=False)

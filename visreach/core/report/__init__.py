@@ -1,0 +1,1 @@
+"""The failure report: what fails, why, what the camera saw, how the failures cluster."""
