@@ -79,7 +79,7 @@ def test_law_errors(tmp_path, affine):
         make(tmp_path, law={}, **base)
     with pytest.raises(UserError, match=r"law\.phi.*unknown name 'x'"):
         make(tmp_path, law={"phi": "x"}, **base)
-    with pytest.raises(UserError, match=r"law\.phi.*attribute access"):
+    with pytest.raises(UserError, match=r"law\.phi.*__class__.*not allowed"):
         make(tmp_path, law={"phi": "cte.__class__"}, **base)
     with pytest.raises(UserError, match=r"estimate 'px' has the name of a state"):
         make(tmp_path, model=affine, estimates=["px", "he"], law={"phi": "he"})
