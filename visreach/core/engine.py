@@ -138,7 +138,7 @@ def solve_variant(variant: Variant, sampled: dict, reporter: Reporter) -> tuple[
 
 
 def verify(loaded: LoadedSpec, out: Path, workers: int | None = None, variants: list[str] | None = None,
-           reporter: Reporter | None = None, log: Log = print) -> list[VariantResult]:
+           reporter: Reporter | None = None, log: Log = print, report: bool = True) -> list[VariantResult]:
     from .results import write_results
 
     reporter = reporter or Reporter(enabled=False)
@@ -160,4 +160,16 @@ def verify(loaded: LoadedSpec, out: Path, workers: int | None = None, variants: 
             f"in {t2 - t1:.1f} s; sampling {t1 - t0:.1f} s")
         results.append(result)
     write_results(loaded, results, out)
+    if report:
+        _write_report(loaded, results, out, log)
     return results
+
+
+def _write_report(loaded: LoadedSpec, results: list[VariantResult], out: Path, log: Log) -> None:
+    try:
+        from .report.write import write_report
+    except ModuleNotFoundError as exc:  # the report package is optional while it is being built
+        if exc.name != "visreach.core.report.write":
+            raise
+        return
+    write_report(loaded, results, out, log=log)
