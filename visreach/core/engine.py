@@ -10,12 +10,12 @@ from typing import Callable
 
 import numpy as np
 
-from .expr import BatchFunction
 from .grid import Grid
-from .loader import LoadedSpec, Variant, set_conditions
+from .loader import LoadedSpec, Variant
 from .problem import Problem, Solution
 from .progress import Reporter
 from .sampling import Plan, Recipe, run_batches
+from .sets import ProblemSets
 from .store import FieldStore, field_key
 
 Log = Callable[[str], None]
@@ -96,23 +96,9 @@ def sample_field(variant: Variant, out: Path, workers: int, reporter: Reporter, 
 
 
 def level_functions(variant: Variant, grid: Grid) -> tuple[np.ndarray, np.ndarray | None]:
-    spec, s = variant.spec, variant.system
-    conditions = set_conditions(spec)
-
-    def evaluate(texts: list[str]) -> np.ndarray:
-        fn = BatchFunction(texts, s.states, s.parameters, condition=True)
-        values = np.empty(grid.size)
-        chunk = 1 << 18
-        for start in range(0, grid.size, chunk):
-            stop = min(start + chunk, grid.size)
-            values[start:stop] = fn(grid.states(start, stop)).min(axis=1)  # union of the sets
-        return values.reshape(grid.shape)
-
-    if spec.analysis.type == "brat":
-        target = evaluate([spec.goal])
-        obstacles = [t for k, t in conditions.items() if k[0] == "obstacles"]
-        return target, evaluate(obstacles) if obstacles else None
-    return evaluate([spec.failure]), None
+    sets = ProblemSets.of(variant)
+    target = ProblemSets.on_grid(sets.target, grid)
+    return target, ProblemSets.on_grid(sets.obstacle, grid) if sets.obstacle else None
 
 
 def solve_variant(variant: Variant, sampled: dict, reporter: Reporter) -> tuple[Solution, np.ndarray, np.ndarray | None]:

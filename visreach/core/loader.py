@@ -22,7 +22,7 @@ from .expr import CONSTANTS, FUNCTIONS, BatchFunction, ExpressionError
 from .grid import Axis, Grid
 from .registry import Registration, Registry, get_registry
 from .source import Located, dotted, load_file, load_text
-from .spec import SPEC_VERSION, PluginRef, SensorRef, Spec, SystemSpec
+from .spec import SPEC_VERSION, ObstacleMap, PluginRef, SensorRef, Spec, SystemSpec
 
 BASE_VARIANT = "nominal"
 # Bytes per solve-grid node while solving: value, field, level sets and scratch, in float64.
@@ -367,24 +367,46 @@ def _check_sets(spec: Spec, system: System, where, out: _Collector) -> None:
     if kind == "brat" and spec.failure is not None:
         out.add(where(("failure",)), "analysis type brat takes goal and obstacles, not failure")
     for key, text in set_conditions(spec).items():
+        if isinstance(text, ObstacleMap):
+            _check_layout(key, text, system, where, out)
+            continue
         try:
             BatchFunction([text], system.states, system.parameters, condition=True)
         except ExpressionError as exc:
             out.add(where(key), exc.problem, exc.text, True)
 
 
-def set_conditions(spec: Spec) -> dict[tuple, str]:
-    """Every set condition in the spec, keyed by its path."""
-    found: dict[tuple, str] = {}
+def set_conditions(spec: Spec) -> dict[tuple, str | ObstacleMap]:
+    """Every set in the spec (conditions, and obstacle layouts), keyed by its path."""
+    found: dict[tuple, str | ObstacleMap] = {}
     for name in ("failure", "goal"):
         if getattr(spec, name) is not None:
             found[(name,)] = getattr(spec, name)
-    if isinstance(spec.obstacles, str):
+    if isinstance(spec.obstacles, (str, ObstacleMap)):
         found[("obstacles",)] = spec.obstacles
     elif spec.obstacles:
-        for i, text in enumerate(spec.obstacles):
-            found[("obstacles", i)] = text
+        for i, item in enumerate(spec.obstacles):
+            found[("obstacles", i)] = item
     return found
+
+
+def _check_layout(key: tuple, item: ObstacleMap, system: System, where, out: _Collector) -> None:
+    for j, s in enumerate(item.states):
+        if s not in system.states:
+            out.add(where(key + ("states", j)), f"{s!r} is not a state")
+    path = system.spec_dir / item.layout
+    if not path.is_file():
+        out.add(where(key + ("layout",)), f"no layout file at {path}", item.layout, True)
+        return
+    try:
+        from .layout import load_layout
+    except ModuleNotFoundError:
+        out.add(where(key + ("layout",)), "this visreach has no layout support")
+        return
+    try:
+        load_layout(path)
+    except UserError as exc:
+        out.add(where(key + ("layout",)), str(exc))
 
 
 def _check_slices(spec: Spec, grid: Grid, where, out: _Collector) -> None:

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .expr import BatchFunction
-from .loader import Variant, set_conditions
+from .loader import Variant
+from .sets import ProblemSets
 
 
 @dataclass(frozen=True)
@@ -30,12 +30,7 @@ class ClosedLoop:
         self.policy = variant.policy.create(s)
         self.dynamics = variant.dynamics.create(s)
         self.pose_index = [s.states.index(n) for n in s.depends_on]
-        conditions = set_conditions(variant.spec)
-        kind = variant.spec.analysis.type
-        texts = [variant.spec.goal] if kind == "brat" else [variant.spec.failure]
-        self._target = BatchFunction(texts, s.states, s.parameters, condition=True)
-        obstacles = [t for k, t in conditions.items() if k[0] == "obstacles"]
-        self._obstacle = BatchFunction(obstacles, s.states, s.parameters, condition=True) if obstacles else None
+        self.sets = ProblemSets.of(variant)
 
     def control(self, states: np.ndarray, keep: list | None = None) -> np.ndarray:
         observations = self.sensor.observe(states[:, self.pose_index])
@@ -51,13 +46,13 @@ class ClosedLoop:
     def failing(self, states: np.ndarray) -> np.ndarray:
         """True where a state counts as failed: in the failure set (brt) or in an obstacle (brat)."""
         if self.variant.spec.analysis.type == "brat":
-            if self._obstacle is None:
+            if self.sets.obstacle is None:
                 return np.zeros(states.shape[0], bool)
-            return self._obstacle(states).min(axis=1) <= 0
-        return self._target(states).min(axis=1) <= 0
+            return self.sets.obstacle(states) <= 0
+        return self.sets.target(states) <= 0
 
     def reached_goal(self, states: np.ndarray) -> np.ndarray:
-        return self._target(states).min(axis=1) <= 0
+        return self.sets.target(states) <= 0
 
     def rollout(self, x0: np.ndarray, horizon: float, dt: float, keep_observations: bool = False,
                 hold: bool = False) -> Rollout:

@@ -75,6 +75,12 @@ class SliceSpec(Model):
     at: dict[str, float] = Field(default_factory=dict, description="Values of the other states (nearest grid node).")
 
 
+class ObstacleMap(Model):
+    layout: str = Field(description="Floor layout file (relative to the spec); its obstacles' signed distance is the level function.")
+    states: tuple[str, str] = Field(("x", "y"), description="The two states that are the floor coordinates, in metres.")
+    inflate: float = Field(0.0, ge=0, description="Grow the obstacles by this much (the robot's radius).")
+
+
 class AnalysisSpec(Model):
     type: Literal["brt", "brs", "brat"] = Field(
         description="brt: states that reach the failure set within the horizon; brs: states that are in it exactly "
@@ -110,7 +116,9 @@ class Spec(Model):
     policy: PluginRef = Field(description="The controller: observation (and state) -> control.")
     failure: str | None = Field(None, description="Failure set as a condition, e.g. 'abs(px) >= 10' (brt, brs).")
     goal: str | None = Field(None, description="Goal set as a condition (brat).")
-    obstacles: str | list[str] | None = Field(None, description="Obstacle set(s) as conditions (brat); their union.")
+    obstacles: str | ObstacleMap | list[str | ObstacleMap] | None = Field(
+        None, description="Obstacle set(s) (brat), as conditions or floor layouts; their union."
+    )
     analysis: AnalysisSpec
     report: ReportSpec = Field(default_factory=ReportSpec)
     variants: dict[str, dict[str, Any]] = Field(
