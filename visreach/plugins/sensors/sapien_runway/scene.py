@@ -58,11 +58,37 @@ def _material(rgb, emission=(0.0, 0.0, 0.0), roughness=0.9) -> sapien.render.Ren
     )
 
 
-def _box(center, half_size, material, yaw=0.0) -> sapien.render.RenderShapeBox:
-    box = sapien.render.RenderShapeBox(np.asarray(half_size, dtype=np.float32), material)
-    q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-    box.local_pose = sapien.Pose([float(c) for c in center], q)
-    return box
+# unit-cube faces: outward normal, and the four corners counter-clockwise seen from outside
+_FACES = {
+    "top": ((0, 0, 1), ((-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1))),
+    "bottom": ((0, 0, -1), ((-1, -1, -1), (-1, 1, -1), (1, 1, -1), (1, -1, -1))),
+    "front": ((1, 0, 0), ((1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1))),
+    "back": ((-1, 0, 0), ((-1, -1, -1), (-1, -1, 1), (-1, 1, 1), (-1, 1, -1))),
+    "left": ((0, 1, 0), ((-1, 1, -1), (-1, 1, 1), (1, 1, 1), (1, 1, -1))),
+    "right": ((0, -1, 0), ((-1, -1, -1), (1, -1, -1), (1, -1, 1), (-1, -1, 1))),
+}
+
+
+def _boxes(boxes, material, faces=tuple(_FACES)) -> sapien.render.RenderShapeTriangleMesh:
+    """One mesh (one draw call) for many boxes [(center, half_size, yaw)] sharing a material."""
+    normals = np.array([_FACES[f][0] for f in faces], dtype=np.float64)  # [F, 3]
+    corners = np.array([_FACES[f][1] for f in faces], dtype=np.float64)  # [F, 4, 3]
+    center = np.array([b[0] for b in boxes], dtype=np.float64)  # [N, 3]
+    half = np.array([b[1] for b in boxes], dtype=np.float64)
+    yaw = np.array([b[2] for b in boxes], dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    rot = np.zeros((len(boxes), 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+    local = corners[None] * half[:, None, None, :]  # [N, F, 4, 3]
+    v = np.einsum("nij,nfkj->nfki", rot, local) + center[:, None, None, :]
+    n = np.broadcast_to(np.einsum("nij,fj->nfi", rot, normals)[:, :, None, :], v.shape)
+    quad = np.array([[0, 1, 2], [0, 2, 3]])
+    base = 4 * np.arange(len(boxes) * len(faces))
+    tris = (base[:, None, None] + quad[None]).reshape(-1, 3)
+    v = v.reshape(-1, 3).astype(np.float32)
+    return sapien.render.RenderShapeTriangleMesh(
+        v, tris.astype(np.uint32), n.reshape(-1, 3).astype(np.float32), np.zeros((len(v), 2), np.float32), material
+    )
 
 
 class RunwayScene:
@@ -109,46 +135,48 @@ class RunwayScene:
         self._add_static(shapes, "ground")
 
     def _build_markings(self):
+        """Painted lines: flat rectangles MARK_Z above the asphalt (only their tops can be seen)."""
         rw = self.config.runway
-        white = _material(WHITE, roughness=0.8)
         hz = MARK_Z / 2
         lw = rw.line_width / 2
         length = rw.end_py - rw.start_py
-        shapes = []
+        white = []
         # edge lines, the full length
         for side in (-1.0, 1.0):
-            shapes.append(_box((rw.start_py + length / 2, side * rw.width / 2, hz), (length / 2, lw, hz), white))
-        # dashed centreline; dashes start `dash_gap` after the start (or solid)
+            white.append(((rw.start_py + length / 2, side * rw.width / 2, hz), (length / 2, lw, hz), 0.0))
+        # dashed centreline; the first dash starts `dash_gap` after the start of the paved surface
         if rw.dash_gap <= 0:
-            shapes.append(_box((rw.start_py + length / 2, 0.0, hz), (length / 2, lw, hz), white))
+            white.append(((rw.start_py + length / 2, 0.0, hz), (length / 2, lw, hz), 0.0))
         else:
-            period = rw.dash_length + rw.dash_gap
             x = rw.start_py + rw.dash_gap
             while x + rw.dash_length <= rw.end_py:
-                shapes.append(_box((x + rw.dash_length / 2, 0.0, hz), (rw.dash_length / 2, lw, hz), white))
-                x += period
+                white.append(((x + rw.dash_length / 2, 0.0, hz), (rw.dash_length / 2, lw, hz), 0.0))
+                x += rw.dash_length + rw.dash_gap
+        shapes = [_boxes(white, _material(WHITE, roughness=0.8), faces=("top",))]
+        by_color: dict[tuple, list] = {}
         for m in rw.markings:
-            mat = _material(m.color, roughness=0.8)
             dx = m.py_end - m.py_start
             dy = -(m.px_end - m.px_start)  # world Y = -px
-            seg = math.hypot(dx, dy)
             center = ((m.py_start + m.py_end) / 2, -(m.px_start + m.px_end) / 2, hz + 0.002)
-            shapes.append(_box(center, (seg / 2, m.width / 2, hz), mat, yaw=math.atan2(dy, dx)))
+            box = (center, (math.hypot(dx, dy) / 2, m.width / 2, hz), math.atan2(dy, dx))
+            by_color.setdefault(tuple(m.color), []).append(box)
+        for color, boxes in by_color.items():
+            shapes.append(_boxes(boxes, _material(color, roughness=0.8), faces=("top",)))
         self._add_static(shapes, "markings")
 
     def _build_edge_lights(self):
         rw = self.config.runway
-        lit = self.lighting.edge_light_emission
-        fixture = _material((0.55, 0.5, 0.3), emission=lit, roughness=0.5)
+        fixture = _material((0.55, 0.5, 0.3), emission=self.lighting.edge_light_emission, roughness=0.5)
         s = rw.edge_light_size / 2
         y = rw.width / 2 + rw.line_width / 2 + rw.edge_light_offset
         n = int(math.floor((rw.end_py - rw.start_py) / rw.edge_light_spacing)) + 1
-        shapes = []
+        boxes = []
         for i in range(n):
             x = rw.start_py + i * rw.edge_light_spacing
             for side in (-1.0, 1.0):
-                shapes.append(_box((x, side * y, 0.25 + s), (s, s, s), fixture))
-        self._add_static(shapes, "edge_lights")
+                boxes.append(((x, side * y, 0.25 + s), (s, s, s), 0.0))
+        faces = ("top", "front", "back", "left", "right")
+        self._add_static([_boxes(boxes, fixture, faces=faces)], "edge_lights")
 
     def _build_lights(self):
         L = self.lighting
