@@ -80,7 +80,7 @@ def test_gains_law_and_batches(tmp_path, net):
     base = policy(tmp_path).run(obs, states(10))
     est = np.column_stack([base.diagnostics["cte"], base.diagnostics["he"]])
     g = policy(tmp_path, gains={"cte": -1.0, "he": 0.5}, batch_size=3).run(obs, states(10))
-    np.testing.assert_allclose(g.controls[:, 0], -est[:, 0] + 0.5 * est[:, 1], atol=1e-9)
+    np.testing.assert_allclose(g.controls[:, 0], -est[:, 0] + 0.5 * est[:, 1], atol=1e-5)  # batch 3 vs 10: float32 rounding
     # a law may also use the true states and the parameters
     law = policy(tmp_path, law={"phi": "clip(-0.74 * cte - 0.44 * he, -10, 10) + 0 * px + v - L"})
     out = law.run(obs, states(10))

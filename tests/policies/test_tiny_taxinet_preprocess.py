@@ -113,3 +113,9 @@ def test_named_preprocessors():
     x = PREPROCESSORS["image"](img, (0, 0, 64, 32), "t")
     assert x.shape == (1, 3, 32, 64) and float(x.max()) == pytest.approx(1.0)
     assert PREPROCESSORS["none"](np.ones((2, 3), dtype=np.float64), None, "t").dtype == torch.float32
+
+
+def test_chunked_preprocessing_is_the_same():
+    imgs = np.random.default_rng(4).integers(0, 256, size=(7, 128, 256, 3), dtype=np.uint8)
+    torch.testing.assert_close(preprocess(imgs, chunk=2), preprocess(imgs))
+    torch.testing.assert_close(preprocess(torch.from_numpy(imgs)), preprocess(imgs))

@@ -59,17 +59,21 @@ def _as_images(observations: np.ndarray | torch.Tensor, what: str) -> torch.Tens
     return x.permute(0, 3, 1, 2)
 
 
-def _crop(x: torch.Tensor, crop: Crop | None, what: str) -> torch.Tensor:
-    """Crop [B, C, H, W] to the box (left, top, right, bottom), in pixels, right/bottom exclusive."""
-    if crop is None:
-        return x
+def _check_crop(crop: Crop, w: int, h: int) -> None:
     left, top, right, bottom = crop
-    h, w = x.shape[-2:]
     if not (0 <= left < right <= w and 0 <= top < bottom <= h):
         raise UserError(
             f"policy.config.crop: the crop box (left, top, right, bottom) = {tuple(crop)} does not fit in "
             f"the {w}x{h} (width x height) image of the sensor"
         )
+
+
+def _crop(x: torch.Tensor, crop: Crop | None, what: str) -> torch.Tensor:
+    """Crop [B, C, H, W] to the box (left, top, right, bottom), in pixels, right/bottom exclusive."""
+    if crop is None:
+        return x
+    _check_crop(crop, x.shape[-1], x.shape[-2])
+    left, top, right, bottom = crop
     return x[..., top:bottom, left:right]
 
 
@@ -92,24 +96,51 @@ def _resize(gray: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
 
 
 def tiny_taxinet_features(
-    observations: np.ndarray | torch.Tensor, crop: Crop | None = None, what: str = "tiny-taxinet"
+    observations: np.ndarray | torch.Tensor, crop: Crop | None = None, what: str = "tiny-taxinet", chunk: int = 256
 ) -> torch.Tensor:
     """TinyTaxiNet preprocessing: images [B, H, W, 3] -> features [B, 128] (float32).
 
     Grayscale, crop, resize to 256x128 (width x height), each 16x16 block reduced to the mean of its
     16 brightest pixels (an 8x16 image), re-centred to mean 0.5 per image, clipped to [0, 1],
-    flattened row by row.
+    flattened row by row. Vectorised over the batch (numpy partition over each block's 256 pixels),
+    in chunks of `chunk` images so memory stays bounded.
     """
-    x = _as_images(observations, what)
-    x = _crop(x, crop, what)
-    gray = _resize(_grayscale(x), TINY_TAXINET_SIZE)  # [B, 128, 256]
-    b = gray.shape[0]
+    if isinstance(observations, torch.Tensor):
+        observations = observations.detach().cpu().numpy()
+    arr = np.asarray(observations)
+    if arr.ndim == 3:  # [B, H, W] grayscale
+        arr = arr[..., None]
+    if arr.ndim != 4 or arr.shape[-1] not in (1, 3, 4):
+        raise UserError(
+            f"{what}: expected images [B, H, W, 3] (or 1 or 4 channels), got an array of shape {tuple(arr.shape)}"
+        )
+    if crop is not None:
+        _check_crop(crop, arr.shape[2], arr.shape[1])
+        left, top, right, bottom = crop
+        arr = arr[:, top:bottom, left:right]
+    scale = 1.0 / 255.0 if arr.dtype == np.uint8 else 1.0
+    luma = (np.asarray(LUMA, dtype=np.float32) * np.float32(scale)).astype(np.float32)
     k = TINY_TAXINET_BLOCK
-    rows, cols = TINY_TAXINET_SIZE[1] // k, TINY_TAXINET_SIZE[0] // k  # 8, 16
-    blocks = gray.reshape(b, rows, k, cols, k).permute(0, 1, 3, 2, 4).reshape(b, rows, cols, k * k)
-    small = blocks.topk(TINY_TAXINET_BRIGHTEST, dim=-1).values.mean(dim=-1)  # [B, 8, 16]
-    small = small - small.mean(dim=(1, 2), keepdim=True) + 0.5
-    return small.clamp(0.0, 1.0).reshape(b, rows * cols)
+    width, height = TINY_TAXINET_SIZE
+    rows, cols = height // k, width // k  # 8, 16
+    keep = k * k - TINY_TAXINET_BRIGHTEST
+    n = arr.shape[0]
+    out = np.empty((n, rows * cols), dtype=np.float32)
+    for start in range(0, n, chunk):
+        x = arr[start : start + chunk]
+        b = x.shape[0]
+        if x.shape[-1] == 1:
+            gray = x[..., 0].astype(np.float32) * np.float32(scale)
+        else:
+            gray = x[..., :3].astype(np.float32) @ luma  # [b, H, W]
+        if gray.shape[1:] != (height, width):
+            gray = _resize(torch.from_numpy(np.ascontiguousarray(gray)), TINY_TAXINET_SIZE).numpy()
+        blocks = gray.reshape(b, rows, k, cols, k).transpose(0, 1, 3, 2, 4).reshape(b, rows, cols, k * k)
+        small = np.partition(blocks, keep, axis=-1)[..., keep:].mean(axis=-1, dtype=np.float32)
+        small += np.float32(0.5) - small.mean(axis=(1, 2), keepdims=True, dtype=np.float32)
+        np.clip(small, 0.0, 1.0, out=small)
+        out[start : start + b] = small.reshape(b, rows * cols)
+    return torch.from_numpy(out)
 
 
 def _none(observations, crop, what):
