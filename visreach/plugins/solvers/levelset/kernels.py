@@ -14,8 +14,15 @@ row r and `pstrides[d]` the flat stride of dimension d; `C` is [ndim, nodes], un
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit, prange
+import os
+
+# numba's default OpenMP layer spins its idle threads between parallel regions; with the cores shared
+# (other solves, other users) the spinning steals the very cores the next stage needs. Sleep instead,
+# unless the user chose otherwise. Must be set before numba starts its thread pool.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+from numba import njit, prange  # noqa: E402
 
 from . import schemes as S
 
