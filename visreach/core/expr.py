@@ -120,12 +120,15 @@ class _Translator:
         if isinstance(node, ast.Constant):
             if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
                 raise self.fail(f"only numbers are allowed as constants, not {node.value!r}")
-            return float(node.value)
+            # Constants stay symbolic, so that 1/0 or (-1)**0.5 evaluate to inf or nan, as at run
+            # time, instead of raising inside Python's own arithmetic.
+            return SX(float(node.value))
         if isinstance(node, ast.Name):
             if node.id in self.symbols:
-                return self.symbols[node.id]
+                value = self.symbols[node.id]
+                return SX(float(value)) if isinstance(value, (int, float)) else value
             if node.id in CONSTANTS:
-                return CONSTANTS[node.id]
+                return SX(CONSTANTS[node.id])
             if node.id in FUNCTIONS:
                 raise self.fail(f"{node.id!r} is a function; call it as {node.id}(...)")
             known = ", ".join(sorted(self.symbols)) or "none"

@@ -6,6 +6,9 @@ Each module listed here defines hookimpls from `visreach.core.hookspecs`.
 BUILTINS = (
     "visreach.plugins.dynamics.casadi",
     "visreach.plugins.sensors.state",
+    "visreach.plugins.sensors.sapien_runway",
     "visreach.plugins.policies.state_feedback",
+    "visreach.plugins.policies.estimator",
+    "visreach.plugins.policies.tiny_taxinet",
     "visreach.plugins.solvers.levelset",
 )
