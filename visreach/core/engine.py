@@ -10,6 +10,7 @@ from typing import Callable
 
 import numpy as np
 
+from .errors import UserError
 from .grid import Grid
 from .loader import LoadedSpec, Variant
 from .problem import Problem, Solution
@@ -106,6 +107,10 @@ def solve_variant(variant: Variant, sampled: dict, reporter: Reporter) -> tuple[
     field_on_grid = variant.sample_grid.resample(sampled["field"], grid)
     target, obstacle = level_functions(variant, grid)
     analysis = variant.spec.analysis
+    if not (target <= 0).any():
+        which, text = ("goal", variant.spec.goal) if analysis.type == "brat" else ("failure", variant.spec.failure)
+        raise UserError(f"{which}: the set {text!r} holds no node of the grid, so the tube would be "
+                        "empty; check the condition and the grid's ranges (system.states)")
     problem = Problem(grid=grid, field=field_on_grid, mode=analysis.type, target=target, horizon=analysis.horizon,
                       obstacle=obstacle, output_times=tuple(analysis.output_times))
     solver = variant.solver.create(variant.system)

@@ -31,7 +31,7 @@ class Issue:
             where = f"{self.file}:{self.line}" if self.line else str(self.file)
         else:
             where = f"line {self.line}" if self.line else ""
-        head = f"{where}: {self.path}" if where else self.path
+        head = ": ".join(part for part in (where, self.path) if part)
         text = f"{head or '<spec>'}: {self.message}"
         if self.has_value:
             shown = repr(self.value)

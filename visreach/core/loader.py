@@ -217,6 +217,10 @@ def _message(err: dict) -> str:
         return "this key is required"
     if kind == "extra_forbidden":
         return "unknown key (check its spelling; `visreach schema` lists every key)"
+    if kind == "dict_type":
+        return "this must be a mapping (key: value pairs)"
+    if kind in ("list_type", "tuple_type"):
+        return "this must be a list, e.g. [a, b]"
     msg = err["msg"]
     return msg[len("Value error, "):] if msg.startswith("Value error, ") else msg[0].lower() + msg[1:]
 

@@ -1,0 +1,135 @@
+"""Malformed input, each with the error it must produce: exit status 1, the place, no traceback."""
+
+import re
+from pathlib import Path
+
+import pytest
+import torch
+
+from visreach.core.cli import main
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+IDEAL = (SPECS / "taxinet-ideal.yaml").read_text()
+TAXI = (SPECS / "taxinet.yaml").read_text()
+
+
+def edit(text: str, old: str, new: str) -> str:
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+def ideal(old, new):
+    return lambda: edit(IDEAL, old, new)
+
+
+def taxi(old, new):
+    return lambda: edit(TAXI, old, new)
+
+
+# (id, spec text maker, extra CLI args, expected fragments: each a regex that must appear in stderr)
+CASES = [
+    ("yaml-unclosed", ideal("failure: abs(px) >= 10", "failure: [abs(px)"), [], [r"spec.yaml:\d+", "YAML syntax error"]),
+    ("yaml-tab", ideal("\nfailure:", "\n\tfailure:"), [], [r"spec.yaml:\d+", "YAML"]),
+    ("yaml-duplicate-key", ideal("failure: abs(px) >= 10", "failure: abs(px) >= 10\nfailure: px > 0"), [], [r"spec.yaml:\d+: failure: this key appears twice"]),
+    ("not-a-mapping", lambda: "- a\n- b\n", [], ["a spec must be a mapping"]),
+    ("empty-file", lambda: "", [], ["a spec must be a mapping"]),
+    ("no-version", ideal("visreach: 1\n", ""), [], ["no version key", "visreach: 1"]),
+    ("wrong-version", ideal("visreach: 1", "visreach: 7"), [], [r"spec.yaml:2: visreach: this visreach reads spec format 1", "got 7"]),
+    ("version-as-string", ideal("visreach: 1", "visreach: '1'"), [], ["spec format 1"]),
+    ("unknown-top-key", ideal("failure:", "failures: x\nfailure:"), [], [r"spec.yaml:\d+: failures: unknown key"]),
+    ("unknown-state-key", ideal("unit: m,   label: cross-track", "unit: m, lable: cross-track"), [], [r"system.states.px.lable: unknown key"]),
+    ("unknown-analysis-key", ideal("horizon: 8.0", "horizon: 8.0\n  horizn: 9"), [], [r"analysis.horizn: unknown key"]),
+    ("unknown-plugin-config-key", ideal("accuracy: low", "accuracy: low, acuracy: high"), [], [r"analysis.solver.config.acuracy: unknown key"]),
+    ("points-not-a-number", ideal("points: 101, unit: m,   label: cross", "points: many, unit: m,   label: cross"), [], [r"spec.yaml:11: system.states.px.points", "many"]),
+    ("range-not-a-list", ideal("range: [-11, 11]", "range: wide"), [], [r"system.states.px.range"]),
+    ("horizon-string", ideal("horizon: 8.0", "horizon: soon"), [], [r"analysis.horizon", "soon"]),
+    ("parameter-string", ideal("{v: 5.0, L: 5.0}", "{v: fast, L: 5.0}"), [], [r"system.parameters.v", "fast"]),
+    ("states-as-list", ideal("  states:\n", "  states: [px, py]\n  old_states:\n"), [], [r"system"]),
+    ("missing-system", lambda: "visreach: 1\nname: x\npolicy: {type: state-feedback, config: {law: {}}}\nfailure: x > 1\nanalysis: {type: brt, horizon: 1}\n", [], [r"system: this key is required"]),
+    ("missing-policy", ideal("policy:\n  type: state-feedback", "policx:\n  type: state-feedback"), [], [r"policy: this key is required", "policx: unknown key"]),
+    ("missing-analysis", ideal("analysis:", "analysys:"), [], [r"analysis: this key is required"]),
+    ("missing-horizon", ideal("  horizon: 8.0\n", ""), [], [r"analysis.horizon: this key is required"]),
+    ("missing-dynamics", ideal("  dynamics:\n", "  dynamix:\n"), [], [r"system.dynamics: this key is required"]),
+    ("unknown-sensor", ideal("sensor: {type: state}", "sensor: {type: lidar}"), [], [r"spec.yaml:\d+: sensor.type: no sensor plugin named 'lidar'", "sapien-runway"]),
+    ("unknown-policy", ideal("type: state-feedback", "type: pid"), [], [r"policy.type: no policy plugin named 'pid'"]),
+    ("unknown-solver", ideal("type: levelset", "type: magic"), [], [r"analysis.solver.type: no solver plugin named 'magic'"]),
+    ("dynamics-missing-state", ideal("    theta: degrees(v / L * tan(radians(phi)))\n", ""), [], [r"system.dynamics: no dynamics for state 'theta'"]),
+    ("dynamics-extra-state", ideal("    theta: degrees", "    z: 1\n    theta: degrees"), [], [r"system.dynamics.z: 'z' is not a state"]),
+    ("depends-on-unknown", ideal("sensor: {type: state}", "sensor: {type: state, depends_on: [px, q]}"), [], [r"sensor.depends_on\[1\]: 'q' is not a state"]),
+    ("law-missing-control", ideal('law: {phi: "-0.74 * px - 0.44 * theta"}', 'law: {steer: "-px"}'), [], [r"policy.config.*no law for control\(s\) phi"]),
+    ("sample-points-unknown-state", ideal("horizon: 8.0", "horizon: 8.0\n  sample_points: {q: 11}"), [], [r"analysis.sample_points.q: 'q' is not a state"]),
+    ("expression-syntax", ideal("px:    v * sin(radians(theta))", "px:    v * sin(radians(theta)"), [], [r"system.dynamics.px", "syntax error"]),
+    ("expression-dangling-op", ideal("failure: abs(px) >= 10", "failure: abs(px) >= "), [], [r"failure", "syntax error"]),
+    ("forbidden-import", ideal("px:    v * sin(radians(theta))", "px:    __import__('os').system('echo hacked')"), [], [r"system.dynamics.px", "'__import__' is not allowed"]),
+    ("forbidden-attribute", ideal("failure: abs(px) >= 10", "failure: px.real >= 10"), [], [r"failure", "attribute access"]),
+    ("forbidden-lambda", ideal('law: {phi: "-0.74 * px - 0.44 * theta"}', 'law: {phi: "(lambda: px)()"}'), [], [r"policy.config.law.phi", "lambda"]),
+    ("forbidden-comprehension", ideal("py:    v * cos(radians(theta))", "py:    sum([v for v in px])"), [], [r"system.dynamics.py", "unknown function 'sum'"]),
+    ("forbidden-subscript", ideal("failure: abs(px) >= 10", "failure: px[0] >= 10"), [], [r"failure", "subscripting"]),
+    ("negative-points", ideal("points: 101, unit: m,   label: cross", "points: -5, unit: m,   label: cross"), [], [r"spec.yaml:11: system.states.px.points", "greater than or equal to 2"]),
+    ("empty-range", ideal("range: [-11, 11]", "range: [3, 3]"), [], [r"system.states.px.range", "low < high"]),
+    ("grid-too-large", ideal("points: 101, unit: m,   label: cross", "points: 50000, unit: m,   label: cross"), [], [r"system.states", "GiB", "fewer points"]),
+    ("infinite-horizon", ideal("horizon: 8.0", "horizon: .inf"), [], [r"analysis.horizon", "finite"]),
+    ("negative-horizon", ideal("horizon: 8.0", "horizon: -1"), [], [r"analysis.horizon", "greater than 0"]),
+    ("nan-range", ideal("range: [-11, 11]", "range: [.nan, 11]"), [], [r"system.states.px.range", "finite"]),
+    ("name-clash", ideal("{v: 5.0, L: 5.0}", "{v: 5.0, L: 5.0, px: 1.0}"), [], [r"system.parameters.px", "already declared"]),
+    ("slice-axis-unknown", ideal("{axes: [px, theta], at: {py: 110}}", "{axes: [px, speed], at: {py: 110}}"), [], [r"report.slices\[0\].axes\[1\]", "'speed' is not a state"]),
+    ("brat-without-goal", ideal("type: brt", "type: brat"), [], [r"goal", "needs a goal set"]),
+    ("variant-bad-key", ideal("report:", "variants:\n  fast: {system: {parametrs: {v: 9}}}\nreport:"), [], [r"variants.fast.system.parametrs: unknown key"]),
+    ("variant-not-a-mapping", ideal("report:", "variants:\n  fast: 3\nreport:"), [], [r"variants.fast: this must be a mapping"]),
+    ("weights-missing", taxi("weights: models/tiny_taxinet.pt", "weights: models/nope.pt"), [], [r"policy.config", "nope.pt"]),
+    ("weights-corrupt", taxi("weights: models/tiny_taxinet.pt", "weights: WEIGHTS_CORRUPT"), [], [r"policy.config", "corrupt"]),
+    ("weights-mismatched", taxi("weights: models/tiny_taxinet.pt", "weights: WEIGHTS_MISMATCHED"), [], [r"policy.config", "does not match"]),
+]
+
+RUN_CASES = [
+    ("failure-set-empty", ideal("failure: abs(px) >= 10", "failure: abs(px) >= 100"), [re.escape("failure: the set 'abs(px) >= 100' holds no node of the grid")]),
+    ("dynamics-nan", ideal("px:    v * sin(radians(theta))", "px:    v * sin(radians(theta)) / (px - 0.0)"), [r"the dynamics returned NaN or infinity at \d+ state\(s\), e.g. at px=0"]),
+    ("policy-inf", ideal('law: {phi: "-0.74 * px - 0.44 * theta"}', 'law: {phi: "1 / theta"}'), [r"the policy returned NaN or infinity .* theta=0"]),
+]
+
+
+def prepare(tmp_path: Path, text: str) -> Path:
+    if "WEIGHTS_" in text:
+        corrupt = tmp_path / "corrupt.pt"
+        corrupt.write_bytes(b"\x00not a torch file" * 10)
+        mismatched = tmp_path / "mismatched.pt"
+        torch.save({"layers.0.weight": torch.zeros(3, 3)}, mismatched)
+        text = text.replace("WEIGHTS_CORRUPT", str(corrupt)).replace("WEIGHTS_MISMATCHED", str(mismatched))
+    path = tmp_path / "spec.yaml"
+    path.write_text(text)
+    return path
+
+
+def run_cli(capsys, args):
+    with pytest.raises(SystemExit) as info:
+        main([str(a) for a in args])
+    captured = capsys.readouterr()
+    return info.value.code, captured.err
+
+
+@pytest.mark.parametrize("case, make, extra, expected", CASES, ids=[c[0] for c in CASES])
+def test_validate_reports_the_problem(tmp_path, capsys, case, make, extra, expected):
+    path = prepare(tmp_path, make())
+    code, err = run_cli(capsys, ["validate", path, *extra])
+    assert code == 1, err
+    assert "Traceback" not in err
+    for pattern in expected:
+        assert re.search(pattern, err), f"{pattern!r} not in:\n{err}"
+
+
+@pytest.mark.parametrize("case, make, expected", RUN_CASES, ids=[c[0] for c in RUN_CASES])
+def test_verify_reports_the_problem(tmp_path, capsys, case, make, expected):
+    path = prepare(tmp_path, make())
+    small = ["--set", "system.states.px.points=21", "--set", "system.states.py.points=3",
+             "--set", "system.states.theta.points=21"]
+    code, err = run_cli(capsys, ["verify", path, "--out", tmp_path / "out", "--workers", "1", "--quiet", *small])
+    assert code == 1, err
+    assert "Traceback" not in err
+    for pattern in expected:
+        assert re.search(pattern, err), f"{pattern!r} not in:\n{err}"
+
+
+def test_bad_set_option(tmp_path, capsys):
+    path = prepare(tmp_path, IDEAL)
+    code, err = run_cli(capsys, ["validate", path, "--set", "name.first=3"])
+    assert code == 1 and "'name' is not a mapping" in err
