@@ -1,0 +1,117 @@
+"""The `waypoint-nav` policy: CNN waypoint + third-order spline planner -> (a, alpha).
+
+    policy:
+      type: waypoint-nav
+      config: {weights: models/waypoint_nav.pt, goal: [11.0, 9.5]}
+
+`encode` runs the CNN's image encoder once per rendered image; `act` turns the goal into the
+robot's frame, runs the head on (features, goal, v, omega) to get the waypoint (x, y, theta) in the
+robot frame, plans the spline to it and returns the plan's first-step accelerations (see
+`spline.py`). Diagnostics: the waypoint (wp_x, wp_y, wp_theta, robot frame), the plan's duration
+(plan_T) and whether the plan met the limits (feasible, 1/0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+
+from visreach.core.contracts import Action, Policy, SpecPath, System
+from visreach.core.errors import UserError
+from visreach.plugins.policies.estimator import load_state_dict
+
+from .network import FEATURES, OUTPUTS, WaypointNet
+from .spline import Limits, first_controls
+
+
+class StateNames(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    x: str = Field("x", description="state holding x (m)")
+    y: str = Field("y", description="state holding y (m)")
+    theta: str = Field("theta", description="state holding the heading (rad, counter-clockwise from +x)")
+    v: str = Field("v", description="state holding the speed (m/s)")
+    omega: str = Field("omega", description="state holding the turn rate (rad/s)")
+
+
+class WaypointNavConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    weights: SpecPath = Field(..., description="state_dict of the WaypointNet (torch.save), relative to the spec's folder")
+    goal: tuple[float, float] = Field(..., description="goal position (x, y) in the world frame (m)")
+    states: StateNames = Field(default_factory=StateNames, description="names of the states the policy reads")
+    limits: Limits = Field(default_factory=Limits, description="speed, turn-rate and acceleration limits of the planner")
+
+
+def load_network(path) -> WaypointNet:
+    net = load_state_dict(path, WaypointNet(), what="policy.config.weights: the weights file")
+    return net
+
+
+class WaypointNavPolicy(Policy):
+    """A CNN predicts a waypoint from the camera image, the goal (robot frame), v and omega; a cubic
+    spline to it gives the accelerations (a, alpha)."""
+
+    name = "waypoint-nav"
+    Config = WaypointNavConfig
+    diagnostics = OUTPUTS + ("plan_T", "feasible")
+
+    @classmethod
+    def check(cls, config: WaypointNavConfig, system: System) -> None:
+        names = config.states.model_dump()
+        missing = [f"{k}={v!r}" for k, v in names.items() if v not in system.states]
+        if missing:
+            raise UserError(
+                f"policy.config.states: the system has no states {', '.join(missing)} "
+                f"(states: {', '.join(system.states)})"
+            )
+        if len(system.controls) != 2:
+            raise UserError(
+                f"waypoint-nav controls the linear and angular accelerations (a, alpha), two controls; "
+                f"the system has {len(system.controls)} ({', '.join(system.controls) or 'none'})"
+            )
+        load_network(config.weights)
+
+    def __init__(self, config: WaypointNavConfig, system: System):
+        super().__init__(config, system)
+        self.check(config, system)
+        self.net = load_network(config.weights)
+        self.image_hw = tuple(int(v) for v in self.net.image_hw.tolist())
+        s = config.states
+        self._cols = [system.states.index(n) for n in (s.x, s.y, s.theta, s.v, s.omega)]
+
+    def encode(self, observations: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observations)
+        if obs.ndim != 4 or obs.shape[-1] != 3:
+            raise UserError(f"waypoint-nav needs RGB images [B, H, W, 3], got an array of shape {obs.shape}")
+        if tuple(obs.shape[1:3]) != self.image_hw:
+            raise UserError(
+                f"waypoint-nav: the weights {self.config.weights} were trained on {self.image_hw[1]}x{self.image_hw[0]} "
+                f"images but the sensor gives {obs.shape[2]}x{obs.shape[1]}; set sensor.config.camera.width/height "
+                "to match, or retrain"
+            )
+        with torch.inference_mode():
+            return self.net.encode(torch.from_numpy(np.ascontiguousarray(obs))).numpy().astype(np.float32)
+
+    def waypoints(self, features: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Robot-frame waypoints [B, 3] for features [B, F] and full states [B, n]."""
+        states = np.asarray(states, dtype=np.float64)
+        x, y, th, v, om = (states[:, c] for c in self._cols)
+        dx, dy = self.config.goal[0] - x, self.config.goal[1] - y
+        c, s = np.cos(th), np.sin(th)
+        goal = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+        feats = np.asarray(features, dtype=np.float32).reshape(len(states), FEATURES)
+        with torch.inference_mode():
+            wp = self.net.waypoint(torch.from_numpy(feats), torch.from_numpy(goal.astype(np.float32)),
+                                   torch.from_numpy(v.astype(np.float32)), torch.from_numpy(om.astype(np.float32)))
+        return wp.numpy().astype(np.float64)
+
+    def act(self, features: np.ndarray, states: np.ndarray) -> Action:
+        states = np.asarray(states, dtype=np.float64)
+        wp = self.waypoints(features, states)
+        v, om = states[:, self._cols[3]], states[:, self._cols[4]]
+        a, alpha, T, feasible = first_controls(v, om, wp, self.config.limits)
+        return Action(np.stack([a, alpha], axis=1), {
+            "wp_x": wp[:, 0], "wp_y": wp[:, 1], "wp_theta": wp[:, 2], "plan_T": T, "feasible": feasible.astype(np.float64),
+        })

@@ -1,0 +1,253 @@
+"""Train the waypoint network on images rendered by the `sapien-indoor` sensor, labelled by the expert.
+
+    python -m visreach.plugins.policies.waypoint_nav.train --out specs/models/waypoint_nav.pt \
+        [--layout specs/layouts/office.yaml] [--images N] [--test-images N] [--epochs E] [--seed S]
+
+Goals are drawn in the layout's rooms marked `split: train` (and, for the held-out error, in the
+rooms marked `split: test`, plus --test-goal); robot poses are drawn around each goal inside rooms of
+the same split, at least the robot's radius from obstacles and able to reach the goal. Each image
+is labelled for several goals of its split (and random v, omega), with the expert's waypoint
+(`expert.py`). The network is trained with Adam on the CPU; the command prints the train and
+held-out errors (position error of the waypoint in m, heading error in deg) and writes the weights
+(a state_dict) and a metadata JSON beside them (same name, `.json`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from visreach.core.layout import Layout, load_layout
+
+from .expert import Expert, to_robot_frame, wrap
+from .network import WaypointNet
+
+ROOT = Path(__file__).resolve().parents[4]
+DEFAULT_LAYOUT = ROOT / "specs" / "layouts" / "office.yaml"
+V_MAX, OMEGA_MAX, INFLATE = 0.6, 1.1, 0.18
+
+
+def _in_rooms(layout: Layout, xy: np.ndarray, split: str) -> np.ndarray:
+    idx = layout.room_of(xy)
+    allowed = [i for i, r in enumerate(layout.spec.rooms) if r.split == split]
+    return np.isin(idx, allowed)
+
+
+def sample_goals(layout: Layout, split: str, n: int, rng: np.random.Generator, clearance: float = 0.5) -> list:
+    rooms = layout.rooms(split)
+    if not rooms:
+        raise SystemExit(f"the layout has no rooms with split: {split}")
+    out = []
+    for _ in range(10000):
+        r = rooms[rng.integers(len(rooms))]
+        p = np.array([[rng.uniform(r.rect[0], r.rect[2]), rng.uniform(r.rect[1], r.rect[3])]])
+        if layout.signed_distance(p)[0] > clearance:
+            out.append((float(p[0, 0]), float(p[0, 1])))
+            if len(out) == n:
+                return out
+    raise SystemExit(f"could not place {n} goals in the {split} rooms")
+
+
+def sample_poses(layout: Layout, experts: list[Expert], split: str, n: int, rng, radius: float = 6.0,
+                 max_cost: float = 10.0):
+    """n poses [n, 3] and the index of the goal each was drawn around."""
+    poses, owners = [], []
+    while sum(len(p) for p in poses) < n:
+        g = rng.integers(len(experts), size=4 * n)
+        centres = np.array([experts[i].goal for i in g])
+        xy = centres + rng.uniform(-radius, radius, size=(len(g), 2))
+        ok = _in_rooms(layout, xy, split)
+        ok &= layout.signed_distance(xy) > INFLATE
+        costs = np.full(len(g), np.inf)
+        for i, e in enumerate(experts):
+            m = ok & (g == i)
+            if m.any():
+                costs[m] = e.cost(xy[m])
+        ok &= np.isfinite(costs) & (costs <= max_cost) & (costs > 0)
+        th = rng.uniform(-math.pi, math.pi, size=len(g))
+        poses.append(np.concatenate([xy, th[:, None]], 1)[ok])
+        owners.append(g[ok])
+    return np.concatenate(poses)[:n], np.concatenate(owners)[:n]
+
+
+def label(experts: list[Expert], poses: np.ndarray, owners: np.ndarray, per_image: int, rng):
+    """Rows (image index, goal_x, goal_y (robot frame), v, omega, wp_x, wp_y, wp_theta)."""
+    rows = []
+    for k in range(per_image):
+        goal_idx = owners if k == 0 else rng.integers(len(experts), size=len(poses))
+        for i, e in enumerate(experts):
+            m = np.flatnonzero(goal_idx == i)
+            if not len(m):
+                continue
+            _, robot, valid = e.waypoints(poses[m])
+            c = e.cost(poses[m, :2])
+            keep = valid & (c <= 12.0)
+            m, robot = m[keep], robot[keep]
+            g = to_robot_frame(np.repeat(np.array([e.goal]), len(m), 0), poses[m])
+            v = rng.uniform(0, V_MAX, len(m))
+            om = rng.uniform(-OMEGA_MAX, OMEGA_MAX, len(m))
+            rows.append(np.column_stack([m, g, v, om, robot]))
+    return np.concatenate(rows).astype(np.float32)
+
+
+def render(layout_path: Path, poses: np.ndarray, width: int, height: int) -> np.ndarray:
+    from visreach.core.contracts import System
+    from visreach.plugins.sensors.sapien_indoor import IndoorSensor, IndoorSensorConfig
+
+    system = System(states=("x", "y", "theta"), controls=(), parameters={}, dynamics={}, spec_dir=layout_path.parent,
+                    depends_on=("x", "y", "theta"))
+    config = IndoorSensorConfig(layout=layout_path, camera={"width": width, "height": height})
+    sensor = IndoorSensor(config, system)
+    try:
+        out = np.empty((len(poses), height, width, 3), dtype=np.uint8)
+        for start in range(0, len(poses), 256):
+            out[start:start + 256] = sensor.observe(poses[start:start + 256])
+        return out
+    finally:
+        sensor.close()
+
+
+def _loss(pred, target):
+    pos = ((pred[:, :2] - target[:, :2]) ** 2).sum(1)
+    ang = 1.0 - torch.cos(pred[:, 2] - target[:, 2])
+    return (pos + 0.5 * ang).mean()
+
+
+def errors(net, images, rows) -> dict:
+    net.eval()
+    with torch.inference_mode():
+        feats = net.encode(torch.from_numpy(images))
+        r = torch.from_numpy(rows)
+        pred = net.waypoint(feats[r[:, 0].long()], r[:, 1:3], r[:, 3], r[:, 4]).numpy()
+    t = rows[:, 5:8]
+    pos = np.hypot(pred[:, 0] - t[:, 0], pred[:, 1] - t[:, 1])
+    ang = np.abs(wrap(pred[:, 2] - t[:, 2]))
+    base = np.hypot(t[:, 0], t[:, 1])  # error of always predicting the robot's own position
+    return {"waypoint_rmse_m": float(np.sqrt((pos ** 2).mean())), "waypoint_median_m": float(np.median(pos)),
+            "heading_rmse_deg": float(np.degrees(np.sqrt((ang ** 2).mean()))),
+            "heading_median_deg": float(np.degrees(np.median(ang))),
+            "baseline_zero_waypoint_rmse_m": float(np.sqrt((base ** 2).mean())), "labels": int(len(rows))}
+
+
+def train(net, images, rows, epochs, lr, batch, seed, log=print):
+    torch.manual_seed(seed)
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-5)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, epochs))
+    imgs = torch.from_numpy(images)
+    r = torch.from_numpy(rows)
+    n = len(rows)
+    t_start = time.perf_counter()
+    for ep in range(epochs):
+        net.train()
+        perm = torch.randperm(n)
+        total = 0.0
+        for s in range(0, n, batch):
+            idx = perm[s:s + batch]
+            b = r[idx]
+            pred = net(imgs[b[:, 0].long()], b[:, 1:3], b[:, 3], b[:, 4])
+            loss = _loss(pred, b[:, 5:8])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        sched.step()
+        log(f"epoch {ep + 1:3d}/{epochs}: train loss {total / n:.4f} ({time.perf_counter() - t_start:.0f} s)")
+    net.eval()
+    return net
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m visreach.plugins.policies.waypoint_nav.train", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, required=True, help="weights file to write (.pt); metadata goes beside it (.json)")
+    ap.add_argument("--layout", type=Path, default=DEFAULT_LAYOUT)
+    ap.add_argument("--images", type=int, default=2400, help="training images (train rooms)")
+    ap.add_argument("--test-images", type=int, default=400, help="held-out images (test rooms)")
+    ap.add_argument("--goals", type=int, default=10, help="goals in the train rooms")
+    ap.add_argument("--test-goals", type=int, default=3, help="random goals in the test rooms (besides --test-goal)")
+    ap.add_argument("--test-goal", type=float, nargs=2, default=(11.0, 9.5), help="a goal in the test rooms (the spec's)")
+    ap.add_argument("--labels-per-image", type=int, default=3)
+    ap.add_argument("--epochs", type=int, default=14)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--width", type=int, default=64)
+    ap.add_argument("--height", type=int, default=64)
+    ap.add_argument("--lookahead", type=float, default=1.0, help="expert look-ahead along the optimal path (m)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--data", type=Path, default=None, help="cache of the rendered data set (.npz); reused if present")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    t0 = time.perf_counter()
+    layout = load_layout(args.layout)
+    rng = np.random.default_rng(args.seed)
+
+    def experts_for(goals):
+        return [Expert(layout, g, inflate=INFLATE, lookahead=args.lookahead) for g in goals]
+
+    if args.data and args.data.exists():
+        d = np.load(args.data)
+        tr_img, tr_rows, te_img, te_rows = d["tr_img"], d["tr_rows"], d["te_img"], d["te_rows"]
+        train_goals, test_goals = d["train_goals"].tolist(), d["test_goals"].tolist()
+        print(f"data set read from {args.data}")
+    else:
+        train_goals = sample_goals(layout, "train", args.goals, rng)
+        test_goals = [tuple(args.test_goal)] + sample_goals(layout, "test", args.test_goals, rng)
+        tr_exp, te_exp = experts_for(train_goals), experts_for(test_goals)
+        t_fmm = time.perf_counter()
+        print(f"expert: cost-to-go for {len(tr_exp) + len(te_exp)} goals in {t_fmm - t0:.1f} s")
+        tr_pose, tr_own = sample_poses(layout, tr_exp, "train", args.images, rng)
+        te_pose, te_own = sample_poses(layout, te_exp, "test", args.test_images, rng)
+        tr_rows = label(tr_exp, tr_pose, tr_own, args.labels_per_image, rng)
+        te_rows = label(te_exp, te_pose, te_own, args.labels_per_image, rng)
+        t_r = time.perf_counter()
+        imgs = render(args.layout, np.concatenate([tr_pose, te_pose]), args.width, args.height)
+        t_r1 = time.perf_counter()
+        print(f"rendered {len(imgs)} images ({args.width}x{args.height}) in {t_r1 - t_r:.1f} s")
+        tr_img, te_img = imgs[:len(tr_pose)], imgs[len(tr_pose):]
+        if args.data:
+            np.savez_compressed(args.data, tr_img=tr_img, tr_rows=tr_rows, te_img=te_img, te_rows=te_rows,
+                                train_goals=np.array(train_goals), test_goals=np.array(test_goals))
+    print(f"labels: {len(tr_rows)} train ({len(tr_img)} images), {len(te_rows)} held-out ({len(te_img)} images)")
+    torch.manual_seed(args.seed)
+    net = WaypointNet((args.height, args.width), V_MAX, OMEGA_MAX)
+    t1 = time.perf_counter()
+    train(net, tr_img, tr_rows, args.epochs, args.lr, args.batch, args.seed)
+    t2 = time.perf_counter()
+    tr_err, te_err = errors(net, tr_img, tr_rows), errors(net, te_img, te_rows)
+    print(f"train   : waypoint RMSE {tr_err['waypoint_rmse_m']:.3f} m (median {tr_err['waypoint_median_m']:.3f}), "
+          f"heading RMSE {tr_err['heading_rmse_deg']:.1f} deg (median {tr_err['heading_median_deg']:.1f}); "
+          f"zero-waypoint baseline {tr_err['baseline_zero_waypoint_rmse_m']:.3f} m")
+    print(f"held-out: waypoint RMSE {te_err['waypoint_rmse_m']:.3f} m (median {te_err['waypoint_median_m']:.3f}), "
+          f"heading RMSE {te_err['heading_rmse_deg']:.1f} deg (median {te_err['heading_median_deg']:.1f}); "
+          f"zero-waypoint baseline {te_err['baseline_zero_waypoint_rmse_m']:.3f} m")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(net.state_dict(), args.out)
+    meta = {
+        "network": "WaypointNet", "image_hw": [args.height, args.width], "layout": str(args.layout.name),
+        "layout_fingerprint": layout.fingerprint,
+        "train_rooms": [r.name for r in layout.rooms("train")], "test_rooms": [r.name for r in layout.rooms("test")],
+        "train_goals": [list(map(float, g)) for g in train_goals], "test_goals": [list(map(float, g)) for g in test_goals],
+        "expert": {"method": "fast marching (scikit-fmm) on a 0.05 m raster", "inflate_m": INFLATE,
+                   "lookahead_m": args.lookahead},
+        "train_errors": tr_err, "test_errors": te_err,
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "timings_s": {"total": round(time.perf_counter() - t0, 1), "training": round(t2 - t1, 1)},
+        "command": "python -m visreach.plugins.policies.waypoint_nav.train " + " ".join(sys.argv[1:] if argv is None else argv),
+        "torch": torch.__version__, "python": platform.python_version(),
+    }
+    args.out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')} ({time.perf_counter() - t0:.0f} s in all)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

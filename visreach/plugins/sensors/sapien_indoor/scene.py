@@ -1,0 +1,203 @@
+"""The SAPIEN office scene built from a layout, and the robot camera that moves through it.
+
+World frame = the layout's: x east, y north, z up (m). The robot at (x, y, theta) stands at
+(x, y, 0) with yaw theta about z. The camera (SAPIEN convention: looks along its local +x, +y left,
++z up) is a child of the robot at (forward_offset, 0, mount_height), pitched down by tilt_deg.
+
+What is drawn: the layout's floors (textured quads, later ones slightly higher so they do not
+flicker), every visible box of the layout merged into one mesh per material (one draw call each),
+the ceiling lights as point lights, an overhead directional light and ambient light; where nothing
+is hit the layout's background colour is composited. Clear glass panes are not drawn (they are in
+the obstacle set; only their frames and sills are visible). Everything is fixed at construction;
+`render` only moves the robot.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import sapien
+
+from visreach.core.layout import Box, Layout
+from visreach.plugins.sensors.sapien_runway.geometry import quat_yaw_pitch
+
+from . import textures
+from .config import IndoorSensorConfig
+
+SHADER = str(Path(sapien.__file__).parent / "vulkan_shader" / "minimal")  # forward shading, fast on lavapipe
+
+# unit-cube faces: outward normal, and the four corners counter-clockwise seen from outside
+_FACES = (
+    ((0, 0, 1), ((-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1))),
+    ((0, 0, -1), ((-1, -1, -1), (-1, 1, -1), (1, 1, -1), (1, -1, -1))),
+    ((1, 0, 0), ((1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1))),
+    ((-1, 0, 0), ((-1, -1, -1), (-1, -1, 1), (-1, 1, 1), (-1, 1, -1))),
+    ((0, 1, 0), ((-1, 1, -1), (1, 1, -1), (1, 1, 1), (-1, 1, 1))),
+    ((0, -1, 0), ((-1, -1, -1), (-1, -1, 1), (1, -1, 1), (1, -1, -1))),
+)
+
+
+def _texture(rgba: np.ndarray) -> sapien.render.RenderTexture2D:
+    levels = int(math.log2(rgba.shape[0])) + 1
+    return sapien.render.RenderTexture2D(
+        rgba, "R8G8B8A8Unorm", mipmap_levels=levels, filter_mode="linear", address_mode="repeat", srgb=False
+    )
+
+
+def box_mesh(boxes: list[Box], material, tile: float) -> sapien.render.RenderShapeTriangleMesh:
+    """One mesh (one draw call) for many boxes sharing a material; texture coordinates in units of
+    `tile` metres along each face."""
+    verts, normals, uvs, tris = [], [], [], []
+    for b in boxes:
+        c, s = math.cos(b.yaw), math.sin(b.yaw)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        half = np.asarray(b.half, dtype=float)
+        center = np.asarray(b.center, dtype=float)
+        for n, corners in _FACES:
+            base = len(verts)
+            n = np.asarray(n, dtype=float)
+            axes = [i for i in range(3) if n[i] == 0]
+            for corner in corners:
+                local = np.asarray(corner, dtype=float) * half
+                verts.append(rot @ local + center)
+                normals.append(rot @ n)
+                uvs.append([local[axes[0]] / tile, local[axes[1]] / tile])
+            tris += [(base, base + 1, base + 2), (base, base + 2, base + 3)]
+    return sapien.render.RenderShapeTriangleMesh(
+        np.asarray(verts, dtype=np.float32), np.asarray(tris, dtype=np.uint32),
+        np.asarray(normals, dtype=np.float32), np.asarray(uvs, dtype=np.float32), material,
+    )
+
+
+def _quad(x0, y0, x1, y1, z, tile, material) -> sapien.render.RenderShapeTriangleMesh:
+    v = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], dtype=np.float32)
+    tri = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+    n = np.tile(np.array([[0, 0, 1]], dtype=np.float32), (4, 1))
+    uv = (v[:, :2] / tile).astype(np.float32)
+    return sapien.render.RenderShapeTriangleMesh(v, tri, n, uv, material)
+
+
+def camera_local_pose(cam) -> tuple[list[float], list[float]]:
+    q = quat_yaw_pitch(0.0, math.radians(cam.tilt_deg))
+    return [float(cam.forward_offset), 0.0, float(cam.mount_height)], [float(c) for c in q]
+
+
+def focal_length(cam) -> float:
+    return (cam.width / 2) / math.tan(math.radians(cam.fov_deg) / 2)
+
+
+class IndoorScene:
+    """One SAPIEN scene and robot camera; `render(x, y, theta_rad)` -> uint8 images [B, H, W, 3]."""
+
+    def __init__(self, layout: Layout, config: IndoorSensorConfig):
+        self.layout = layout
+        self.config = config
+        self.scene = sapien.Scene()
+        self._materials: dict[str, sapien.render.RenderMaterial] = {}
+        self._tiles: dict[str, float] = {}
+        self._build_static()
+        self._build_lights()
+        self._build_robot()
+        self.background = np.asarray(layout.spec.background, dtype=np.float32)
+
+    def _material(self, name: str) -> sapien.render.RenderMaterial:
+        if name in self._materials:
+            return self._materials[name]
+        spec = self.layout.materials[name]
+        color = tuple(self.config.materials.get(name, spec.color))
+        if spec.pattern == "plain":
+            m = sapien.render.RenderMaterial(base_color=[*map(float, color), 1.0], roughness=spec.roughness,
+                                             metallic=spec.metallic)
+        else:
+            m = sapien.render.RenderMaterial(base_color=[1.0, 1.0, 1.0, 1.0], roughness=spec.roughness,
+                                             metallic=spec.metallic)
+            m.base_color_texture = _texture(textures.pattern(spec.pattern, color, spec.seed))
+        self._materials[name] = m
+        self._tiles[name] = spec.scale
+        return m
+
+    def _build_static(self):
+        body = sapien.render.RenderBodyComponent()
+        for i, f in enumerate(self.layout.spec.floors):
+            mat = self._material(f.material)
+            x0, y0, x1, y1 = f.rect
+            body.attach(_quad(x0, y0, x1, y1, 0.0005 * i, self._tiles[f.material], mat))
+        by_material: dict[str, list[Box]] = {}
+        for b in self.layout.parts:
+            if b.visible:
+                by_material.setdefault(b.material, []).append(b)
+        for name, boxes in by_material.items():
+            mat = self._material(name)
+            body.attach(box_mesh(boxes, mat, self._tiles[name]))
+        entity = sapien.Entity()
+        entity.name = "office"
+        entity.add_component(body)
+        self.scene.add_entity(entity)
+
+    def _build_lights(self):
+        k = self.config.brightness
+        spec = self.layout.spec
+        self.scene.set_ambient_light([float(c) * k for c in spec.ambient])
+        if max(spec.sun) > 0:
+            light = sapien.render.RenderDirectionalLightComponent()
+            light.color = [float(c) * k for c in spec.sun]
+            light.shadow = False
+            entity = sapien.Entity()
+            entity.add_component(light)
+            direction = np.array([0.3, 0.2, -1.0])
+            light.set_local_pose(sapien.Pose([0, 0, 0], sapien.math.shortest_rotation([1, 0, 0], direction / np.linalg.norm(direction))))
+            self.scene.add_entity(entity)
+        for L in spec.lights[:10]:
+            pl = sapien.render.RenderPointLightComponent()
+            pl.color = [float(c) * k * 2.0 for c in L.color]
+            pl.shadow = False
+            entity = sapien.Entity()
+            entity.add_component(pl)
+            entity.set_pose(sapien.Pose([float(c) for c in L.position]))
+            self.scene.add_entity(entity)
+
+    def _build_robot(self):
+        cam = self.config.camera
+        self.robot = sapien.Entity()
+        self.robot.name = "robot"
+        self.camera = sapien.render.RenderCameraComponent(cam.width, cam.height, SHADER)
+        f = focal_length(cam)
+        self.camera.set_perspective_parameters(cam.near, cam.far, f, f, cam.width / 2, cam.height / 2, 0.0)
+        pos, q = camera_local_pose(cam)
+        self.camera.local_pose = sapien.Pose(pos, q)
+        self.robot.add_component(self.camera)
+        self.scene.add_entity(self.robot)
+
+    def _shoot(self, x, y, theta):
+        self.robot.set_pose(sapien.Pose([float(x), float(y), 0.0], [math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)]))
+        self.scene.update_render()
+        self.camera.take_picture()
+
+    def render(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        cam = self.config.camera
+        out = np.empty((len(x), cam.height, cam.width, 3), dtype=np.uint8)
+        bg = self.background
+        for i in range(len(x)):
+            self._shoot(x[i], y[i], theta[i])
+            rgba = self.camera.get_picture("Color")
+            rgb = rgba[..., :3] + bg * (1.0 - rgba[..., 3:4])
+            out[i] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        return out
+
+    def points(self, x: float, y: float, theta: float) -> tuple[np.ndarray, np.ndarray]:
+        """World coordinates [H, W, 3] of the surface seen through each pixel, and a mask [H, W] of
+        the pixels that hit something (for checking the scene against the layout)."""
+        self._shoot(x, y, theta)
+        ps = self.camera.get_picture("PositionSegmentation")
+        alpha = self.camera.get_picture("Color")[..., 3]
+        local = ps[..., :3].astype(np.float64) / 1000.0  # OpenGL camera frame, millimetres
+        model = np.asarray(self.camera.get_model_matrix(), dtype=np.float64)
+        world = local @ model[:3, :3].T + model[:3, 3]
+        return world, alpha > 0.5
+
+    def close(self):
+        self.camera = None
+        self.robot = None
+        self.scene = None

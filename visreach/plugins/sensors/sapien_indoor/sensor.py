@@ -1,0 +1,119 @@
+"""The `sapien-indoor` sensor: RGB images from a robot's camera in an office built from a layout."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from visreach.core.contracts import Sensor, System
+from visreach.core.errors import UserError
+from visreach.core.layout import load_layout
+
+from .config import IndoorSensorConfig
+
+VULKAN_HELP = (
+    "the sapien-indoor sensor needs a Vulkan device to render with SAPIEN, and none was found ({why}). "
+    "On a machine without a GPU, install Mesa's lavapipe CPU driver, version 23 or newer: on Debian 12, "
+    "`apt-get install -t bookworm-backports mesa-vulkan-drivers` (enable bookworm-backports first; "
+    "Debian 12's own Mesa 22.3 is rejected); elsewhere install your GPU's Vulkan driver or a recent "
+    "mesa-vulkan-drivers. Check that VK_ICD_FILENAMES, if set, names an existing ICD file."
+)
+
+
+def _is_no_device(err: BaseException) -> bool:
+    text = str(err).lower()
+    return any(
+        s in text
+        for s in ("rendering device", "vulkan", "vk_", "physical device", "failed to find", "no device", "icd")
+    )
+
+
+def _columns(config: IndoorSensorConfig, system: System) -> tuple[str, ...]:
+    columns = tuple(system.depends_on) or tuple(system.states)
+    missing = [n for n in (config.pose.x, config.pose.y, config.pose.heading) if n not in columns]
+    if missing:
+        raise UserError(
+            f"sapien-indoor: the sensor needs the pose states {', '.join(missing)} in depends_on "
+            f"(got {list(columns)}); list them in sensor.depends_on or rename them with sensor.config.pose"
+        )
+    return columns
+
+
+class IndoorSensor(Sensor):
+    """RGB images [B, H, W, 3] uint8 from a camera on a ground robot in an office.
+
+    States arrive as [B, k] over `system.depends_on`; the pose columns are looked up by name
+    (`pose.x`, `pose.y`, `pose.heading`, default x, y, theta; theta counter-clockwise from +x, rad).
+    Other columns are ignored, so the sensor should depend only on (x, y, theta). The scene is built
+    from `layout` once, on construction; the same pose always gives the same image.
+    """
+
+    name = "sapien-indoor"
+    Config = IndoorSensorConfig
+
+    @classmethod
+    def check(cls, config: IndoorSensorConfig, system: System) -> None:
+        _columns(config, system)
+        layout = load_layout(config.layout)
+        unknown = [m for m in config.materials if m not in layout.materials]
+        if unknown:
+            raise UserError(f"sensor.config.materials: the layout {config.layout} has no materials {unknown}")
+
+    def __init__(self, config: IndoorSensorConfig, system: System):
+        super().__init__(config, system)
+        self.columns = _columns(config, system)
+        self._ix = self.columns.index(config.pose.x)
+        self._iy = self.columns.index(config.pose.y)
+        self._ih = self.columns.index(config.pose.heading)
+        self._heading_scale = math.pi / 180.0 if config.heading_unit == "deg" else 1.0
+        self.layout = load_layout(config.layout)
+        self._scene = None
+        self._scene = _make_scene(self.layout, config)
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        return (self.config.camera.height, self.config.camera.width, 3)
+
+    @property
+    def scene(self):
+        return self._scene
+
+    def observe(self, states: np.ndarray) -> np.ndarray:
+        states = np.asarray(states, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != len(self.columns):
+            raise ValueError(
+                f"sapien-indoor: states must be [B, {len(self.columns)}] over {list(self.columns)}, "
+                f"got shape {states.shape}"
+            )
+        if self._scene is None:
+            raise RuntimeError("sapien-indoor: observe() after close()")
+        pose = states[:, [self._ix, self._iy, self._ih]]
+        if not np.all(np.isfinite(pose)):
+            raise ValueError("sapien-indoor: pose states must be finite")
+        try:
+            return self._scene.render(pose[:, 0], pose[:, 1], pose[:, 2] * self._heading_scale)
+        except RuntimeError as e:
+            if _is_no_device(e):
+                raise UserError(VULKAN_HELP.format(why=str(e).strip() or type(e).__name__)) from None
+            raise
+
+    def close(self) -> None:
+        if self._scene is not None:
+            self._scene.close()
+            self._scene = None
+
+
+def _make_scene(layout, config: IndoorSensorConfig):
+    try:
+        import sapien  # noqa: F401
+    except ImportError as e:  # pragma: no cover - sapien is a dependency
+        raise UserError(f"sapien-indoor: SAPIEN is not importable ({e}); `pip install sapien>=3.0`") from None
+    from .scene import IndoorScene
+
+    try:
+        return IndoorScene(layout, config)
+    except RuntimeError as e:
+        if _is_no_device(e):
+            raise UserError(VULKAN_HELP.format(why=str(e).strip() or type(e).__name__)) from None
+        raise
