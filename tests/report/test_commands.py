@@ -1,0 +1,127 @@
+"""simulate, compare, falsify and report, end to end through the command line."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from visreach.core.cli import main
+from visreach.core.engine import verify
+from visreach.core.loader import load_spec
+
+from pathlib import Path
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+COARSE = ["system.states.px.points=17", "system.states.py.points=5", "system.states.theta.points=17"]
+
+
+def quiet(_msg):
+    pass
+
+IDEAL = str(SPECS / "taxinet-ideal.yaml")
+
+
+def run_cli(args, capsys):
+    try:
+        main(args)
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize("start, fails", [("px=9,py=150,theta=25", True), ("px=1,py=150,theta=0", False)])
+def test_simulate_matches_tube_at_clear_states(ideal_run, tmp_path, capsys, start, fails):
+    _, results, run = ideal_run
+    out = tmp_path / "sim"
+    code, text, err = run_cli(["simulate", IDEAL, "--from", start, "--out", str(out), "--run", str(run),
+                               "--horizon", "8", *sum((["--set", s] for s in COARSE), [])], capsys)
+    assert code == 0, err
+    record = json.loads((out / "record.json").read_text())
+    assert record["failed"] is fails and record["in_tube"] is fails and record["tube_agrees"]
+    assert (record["failure_time_s"] is not None) == fails
+    lines = (out / "trajectory.csv").read_text().splitlines()
+    assert lines[0] == "t,px,py,theta,phi" and len(lines) > 2
+    assert (out / "topdown.png").read_bytes()[:4] == b"\x89PNG"
+    assert record["strip"] is None  # the state sensor gives no images
+    assert ("fails at" in text) == fails
+
+
+def test_simulate_json_and_user_errors(tmp_path, capsys):
+    out = tmp_path / "sim"
+    code, text, _ = run_cli(["simulate", IDEAL, "--from", "px=2,py=120,theta=5", "--json", "--horizon", "2",
+                             "--out", str(out)], capsys)
+    assert code == 0
+    record = json.loads(text)
+    traj = json.loads((out / "trajectory.json").read_text())
+    assert record["failed"] is False and len(traj["times"]) == 21 and traj["states"][0] == [2.0, 120.0, 5.0]
+    for args, words in [(["--from", "px=2,theta=5"], "give a value for py"),
+                        (["--from", "px=2,py=1,theta=x"], "not a number"),
+                        (["--from", "px=2,py=120,theta=5", "--variant", "nope"], "no variant named"),
+                        (["--from", "px=2,py=120,theta=5", "--mask", "1,2,3:red"], "X0,Y0,X1,Y1"),
+                        (["--from", "px=2,py=120,theta=5", "--run", str(tmp_path / "none")], "no results")]:
+        code, _, err = run_cli(["simulate", IDEAL, *args, "--out", str(out)], capsys)
+        assert code == 1 and words in err and "Traceback" not in err
+
+
+def test_compare_two_runs_with_resampling(ideal_run, weak_run, tmp_path, capsys):
+    _, _, ideal_dir = ideal_run
+    _, weak_results, weak_dir = weak_run
+    out = tmp_path / "cmp"
+    code, text, err = run_cli(["compare", str(ideal_dir), str(weak_dir), "--variant-b", "weak", "--out", str(out),
+                               "--slice", "px,theta@py=160"], capsys)
+    assert code == 0, err
+    result = json.loads((out / "compare.json").read_text())
+    ideal_tube = load_tube(ideal_dir, "nominal")
+    weak_tube = {r.variant.name: r.failing for r in weak_results}["weak"]
+    assert result["only_b"] == int((weak_tube & ~ideal_tube).sum()) > 0
+    assert result["only_a"] == int((ideal_tube & ~weak_tube).sum())
+    assert result["differences"]["only_b"]["modes"] and (out / "compare.html").exists()
+    assert len(result["slices"]) == 1 and (out / result["slices"][0]["figure"]).exists()
+    # a run on another grid is resampled onto A's grid; the same controller mostly agrees
+    other = tmp_path / "other"
+    loaded = load_spec(SPECS / "taxinet-ideal.yaml", ["system.states.px.points=13", "system.states.py.points=5",
+                                                      "system.states.theta.points=13"])
+    verify(loaded, other, workers=1, log=quiet, report=False)
+    code, _, err = run_cli(["compare", str(ideal_dir), str(other), "--out", str(tmp_path / "cmp2")], capsys)
+    assert code == 0, err
+    r2 = json.loads((tmp_path / "cmp2" / "compare.json").read_text())
+    assert r2["b"]["resampled_onto_a_grid"] and r2["jaccard"] > 0.7
+    code, _, err = run_cli(["compare", str(ideal_dir), str(tmp_path / "missing")], capsys)
+    assert code == 1 and "no results.h5" in err
+
+
+def load_tube(folder, variant):
+    import h5py
+
+    with h5py.File(folder / "results.h5") as fh:
+        return fh[f"{variant}/tube"][...]
+
+
+def test_falsify_small_budget_and_report(weak_spec, weak_run, tmp_path, capsys):
+    _, results, run = weak_run
+    folder = tmp_path / "run"
+    folder.mkdir()
+    for name in ("results.h5", "summary.json"):
+        shutil.copy(run / name, folder / name)
+    code, text, err = run_cli(["falsify", str(weak_spec), "--budget", "24", "--variant", "weak", "--seed", "3",
+                               "--out", str(folder), "--quiet"], capsys)
+    assert code == 0, err
+    result = json.loads((folder / "falsify.json").read_text())
+    assert result["budget"] == 24 and len(result["records"]) == 24
+    assert result["failures"] == sum(r["failed"] for r in result["records"])
+    assert result["renders"] == sum(r["renders"] for r in result["records"]) > 0
+    assert result["grid_cells"] == 17 * 5 * 17 and result["grid_estimate_seconds"] > 0
+    keys = set(result["modes_found"])
+    assert "tube:weak" in keys and any(k.startswith("vision:weak M") for k in keys)
+    tube = {r.variant.name: r.failing for r in results}["weak"]
+    grid = results[0].variant.grid
+    hit = result["modes_found"]["tube:weak"]
+    assert hit["rollouts_started_inside"] == sum(bool(tube[grid.nearest_index(r["x0"])]) for r in result["records"])
+    report = json.loads((folder / "report.json").read_text())  # rebuilt with the comparison
+    assert report["falsify"]["budget"] == 24 and "records" not in report["falsify"]
+    assert "Random forward simulation" in (folder / "report.html").read_text()
+    code, _, err = run_cli(["falsify", str(weak_spec), "--budget", "2", "--run", str(tmp_path / "nothing")], capsys)
+    assert code == 1 and "no results.h5" in err

@@ -1,0 +1,70 @@
+"""The report of a real (small) run: files, JSON contents, HTML structure."""
+
+import base64
+import json
+import re
+
+import numpy as np
+
+from visreach.core.grid import Axis, Grid
+from visreach.core.report.data import VariantData, estimate_map, from_h5
+
+
+def test_report_files_and_json(weak_run):
+    loaded, results, out = weak_run
+    assert (out / "report.html").exists() and (out / "report.json").exists()
+    report = json.loads((out / "report.json").read_text())
+    assert set(report["variants"]) == {"nominal", "ideal", "weak"}
+    for name, v in report["variants"].items():
+        assert v["plugins"]["policy"]["name"] == "state-feedback" and v["plugins"]["policy"]["version"]
+        assert v["solver"]["stop_reason"] in ("horizon", "converged") and 0 < v["tube_volume_fraction"] < 1
+    sets = {s["key"]: s for s in report["failure_sets"]}
+    # nominal is the ideal controller itself: nothing vision-induced; weak fails on more states
+    assert sets["vision:nominal"]["cells"] == 0 and sets["vision:nominal"]["modes"] == []
+    weak = sets["vision:weak"]
+    tubes = {r.variant.name: r.failing for r in results}
+    expected = tubes["weak"] & ~tubes["ideal"]
+    assert weak["cells"] == int(expected.sum()) > 0
+    assert 0 < sum(m["cells"] for m in weak["modes"]) <= weak["cells"]
+    for m in weak["modes"]:
+        assert expected[tuple(m["representative_index"])]  # the representative is one of the set's states
+        for state, (lo, hi) in m["bbox"].items():
+            assert lo <= m["representative"][state] <= hi
+        t = m["trajectories"]
+        assert set(t) == {"weak", "ideal"}
+        if m["depth_cells"] >= 2:  # well inside: the weak loop fails, the ideal one does not
+            assert t["weak"]["failed"] and not t["ideal"]["failed"]
+    assert len(report["slices"]) == 3 and all(s["figure"].endswith(".png") for s in report["slices"])
+    assert "diff:weak-nominal" in sets and "diff:nominal-weak" in sets
+    assert sets["diff:weak-nominal"]["cells"] == weak["cells"]  # nominal and ideal are the same controller
+
+
+def test_report_html_is_self_contained(weak_run):
+    _, _, out = weak_run
+    text = (out / "report.html").read_text()
+    srcs = re.findall(r'<img[^>]*\ssrc="([^"]*)"', text)
+    assert len(srcs) >= 5
+    for src in srcs:
+        assert src.startswith("data:image/png;base64,")
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not re.search(r'(src|href)="(https?:|//|file:)', text)
+    assert "<link" not in text
+    for heading in ("Summary", "Tube slices", "Vision-induced failures: weak", "Difference: weak fails"):
+        assert heading in text
+    assert 'id="load-check"' in text
+
+
+def test_estimate_rule():
+    grid = Grid((Axis("px", -1, 1, 3, unit="m"), Axis("theta", -1, 1, 3, unit="deg")))
+    z = np.zeros((3, 3))
+    d = VariantData("v", grid, grid, z > 0, z, z, "brt", 1.0, diagnostics={"px": z, "theta_est": z, "other": z})
+    assert estimate_map(d) == {"px": "px", "theta_est": "theta"}
+
+
+def test_results_h5_round_trip(weak_run):
+    loaded, results, out = weak_run
+    datas = from_h5(out, loaded)
+    for r in results:
+        d = datas[r.variant.name]
+        assert d.grid.axes == r.variant.grid.axes
+        assert (d.tube == r.failing).all() and d.variant.name == r.variant.name

@@ -1,0 +1,193 @@
+"""The failure analysis behind the report: which states fail because of vision (actual tube minus
+the ideal one), where two variants differ, how those states group into failure modes, and what
+happens along a closed-loop trajectory from each mode's representative state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .data import IDEAL, VariantData
+from .modes import Mode, cluster_images, connected_modes, image_features, sample_cells
+from .trajectories import DEFAULT_DT, Trajectory, is_image, open_loop, simulate
+
+MAX_MODES = 6
+IMAGE_SAMPLES = 96
+
+
+@dataclass
+class FailureSet:
+    key: str  # e.g. "vision:nominal", "diff:nominal-night"
+    kind: str  # "vision" or "difference"
+    actual: str  # variant whose tube holds these states
+    reference: str  # variant whose tube does not
+    title: str
+    mask: np.ndarray
+    grid: object
+    modes: list[Mode] = field(default_factory=list)
+    labels: np.ndarray | None = None
+    regions_total: int = 0
+    trajectories: dict[int, dict[str, Trajectory]] = field(default_factory=dict)  # mode id -> variant -> traj
+    images: dict | None = None  # image-based grouping
+    note: str = ""
+
+    @property
+    def cells(self) -> int:
+        return int(self.mask.sum())
+
+    def to_json(self) -> dict:
+        out = {"key": self.key, "kind": self.kind, "in_tube_of": self.actual, "not_in_tube_of": self.reference,
+               "title": self.title, "cells": self.cells, "fraction_of_grid": self.cells / self.mask.size,
+               "regions_total": self.regions_total, "modes": [], "note": self.note}
+        for m in self.modes:
+            j = m.to_json()
+            j["trajectories"] = {v: t.to_json() for v, t in self.trajectories.get(m.id, {}).items()}
+            out["modes"].append(j)
+        if self.images is not None:
+            out["image_grouping"] = {k: v for k, v in self.images.items() if not k.startswith("_")}
+        return out
+
+
+def on_grid(data: VariantData, grid) -> np.ndarray:
+    """data's tube on `grid` (resampled through the value function when the grids differ)."""
+    if data.grid.axes == grid.axes:
+        return data.tube
+    value = data.grid.resample(data.value, grid)
+    return value > 0 if data.mode == "brat" else value <= 0
+
+
+def failure_sets(datas: dict[str, VariantData]) -> tuple[list[FailureSet], list[str]]:
+    notes = []
+    sets = []
+    names = list(datas)
+    actual = [n for n in names if n != IDEAL]
+    if IDEAL in datas:
+        ref = datas[IDEAL]
+        for n in actual:
+            d = datas[n]
+            mask = d.tube & ~on_grid(ref, d.grid)
+            sets.append(FailureSet(f"vision:{n}", "vision", n, IDEAL,
+                                   f"Vision-induced failures of {n}: in the {n} tube, not in the ideal one", mask, d.grid))
+    else:
+        notes.append("No variant is named 'ideal', so vision-induced failures (actual tube minus the ideal "
+                     "tube) are not computed; add an 'ideal' variant with a state sensor to get them.")
+    for i, a in enumerate(actual):
+        for b in actual[i + 1:]:
+            da, db = datas[a], datas[b]
+            for x, y in ((a, b), (b, a)):
+                dx = datas[x]
+                mask = dx.tube & ~on_grid(datas[y], dx.grid)
+                sets.append(FailureSet(f"diff:{x}-{y}", "difference", x, y,
+                                       f"States that fail with {x} but not with {y}", mask, dx.grid))
+            del da, db
+    return sets, notes
+
+
+def find_modes(fs: FailureSet, min_cells: int | None = None) -> None:
+    if min_cells is None:
+        min_cells = max(2, int(0.002 * fs.mask.size)) if fs.mask.sum() > 50 else 1
+    all_modes, _ = connected_modes(fs.mask, fs.grid, min_cells=1)
+    fs.regions_total = len(all_modes)
+    fs.modes, fs.labels = connected_modes(fs.mask, fs.grid, min_cells=min_cells, max_modes=MAX_MODES)
+    if fs.regions_total > len(fs.modes):
+        small = fs.cells - sum(m.cells for m in fs.modes)
+        fs.note = (f"{fs.regions_total} connected regions; the {len(fs.modes)} largest are listed, "
+                   f"the other {fs.regions_total - len(fs.modes)} hold {small} cells.")
+
+
+class Loops:
+    """One closed loop (sensor + policy instance) per variant, created on first use."""
+
+    def __init__(self, datas: dict[str, VariantData]):
+        self.datas, self.loops = datas, {}
+
+    def get(self, name: str):
+        if name not in self.loops:
+            self.loops[name] = open_loop(self.datas[name].variant)
+        return self.loops[name]
+
+    def renders(self) -> int:
+        return sum(c.renders for _, c in self.loops.values())
+
+    def close(self) -> None:
+        for loop, _ in self.loops.values():
+            loop.close()
+        self.loops.clear()
+
+
+def simulate_representatives(sets: list[FailureSet], datas: dict, loops: Loops, dt: float = DEFAULT_DT,
+                             log=print) -> None:
+    """From each mode's representative: the closed loop of the variant that fails there and of the
+    one that does not (the reference), batched per variant."""
+    wanted: dict[str, list[tuple[FailureSet, Mode]]] = {}
+    for fs in sets:
+        for m in fs.modes:
+            for v in (fs.actual, fs.reference):
+                if datas[v].variant is not None:
+                    wanted.setdefault(v, []).append((fs, m))
+    for v, items in wanted.items():
+        variant = datas[v].variant
+        x0 = np.array([[m.representative[s] for s in variant.system.states] for _, m in items])
+        log(f"report: simulating {len(x0)} trajectories with the {v} closed loop (real sensor and policy)")
+        trajs = simulate(variant, x0, dt=dt, loop=loops.get(v))
+        for (fs, m), t in zip(items, trajs):
+            fs.trajectories.setdefault(m.id, {})[v] = t
+
+
+def image_grouping(fs: FailureSet, data: VariantData, loops: Loops, n: int = IMAGE_SAMPLES, seed: int = 0) -> None:
+    """Render the images at a sample of the set's states with the failing variant's own sensor, embed
+    them (the policy's features, or downsampled pixels), PCA, k-means; compare with the regions."""
+    variant = data.variant
+    if variant is None or fs.cells < 6 or not fs.modes:
+        return
+    loop, counter = loops.get(fs.actual)
+    mask = fs.labels > 0
+    flat = sample_cells(mask, fs.labels, n, seed)
+    if len(flat) < 6:
+        return
+    idx = np.unravel_index(flat, mask.shape)
+    states = np.stack([fs.grid.coordinates[d][idx[d]] for d in range(fs.grid.ndim)], axis=1)
+    obs = np.asarray(counter.inner.observe(states[:, loop.pose_index]))
+    if not is_image(obs[0]):
+        fs.images = {"skipped": f"the {variant.sensor.name!r} sensor gives no images"}
+        return
+    feats, how = image_features(obs, loop.policy)
+    res = cluster_images(feats, k_max=min(5, max(2, len(fs.modes) + 2)), seed=seed)
+    region = fs.labels[idx]
+    from .modes import silhouette
+
+    sil_regions = silhouette(res["scores"], region)
+    clusters = []
+    medoids = []
+    for c in range(res["k"]):
+        sel = np.flatnonzero(res["labels"] == c)
+        if len(sel) == 0:
+            continue
+        centre = res["scores"][sel].mean(axis=0)
+        med = sel[int(np.argmin(((res["scores"][sel] - centre) ** 2).sum(axis=1)))]
+        st = states[sel]
+        bbox = {a.name: [float(st[:, d].min()), float(st[:, d].max())] for d, a in enumerate(fs.grid.axes)}
+        counts = {f"M{int(r)}": int((region[sel] == r).sum()) for r in np.unique(region[sel])}
+        clusters.append({"id": c + 1, "samples": int(len(sel)), "bbox": bbox,
+                         "representative": {a.name: float(states[med, d]) for d, a in enumerate(fs.grid.axes)},
+                         "regions": counts})
+        from .trajectories import to_rgb
+
+        medoids.append(to_rgb(obs[med]))
+    sil_k = res["silhouette"]
+    better = ("images" if np.isfinite(sil_k) and (not np.isfinite(sil_regions) or sil_k > sil_regions + 0.05)
+              else "regions")
+    fs.images = {
+        "samples": int(len(flat)), "features": how, "k": int(res["k"]),
+        "silhouette_kmeans": _f(sil_k), "silhouette_regions": _f(sil_regions),
+        "silhouette_by_k": {str(k): _f(v) for k, v in res["tried"].items()},
+        "pca_explained": [float(x) for x in res["explained"][:4]],
+        "separates_better": better, "clusters": clusters,
+        "_scores": res["scores"], "_labels": res["labels"], "_regions": region, "_medoids": medoids,
+    }
+
+
+def _f(x) -> float | None:
+    return float(x) if x is not None and np.isfinite(x) else None

@@ -1,0 +1,144 @@
+"""What the report needs of one solved variant, from a finished `verify` (in memory) or a results.h5.
+
+`VariantData` is the one shape the rest of the report reads, so that `write_report` (fresh results),
+`visreach report` / `falsify` (a run folder) and `compare` (two run folders) share their code.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..grid import Axis, Grid
+
+IDEAL = "ideal"
+
+
+@dataclass
+class VariantData:
+    name: str
+    grid: Grid
+    sample_grid: Grid
+    tube: np.ndarray  # bool, grid shape
+    value: np.ndarray
+    target: np.ndarray
+    mode: str  # brt / brs / brat
+    horizon: float
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # sample-grid shape
+    solver: dict = field(default_factory=dict)  # stop_reason, time_reached, steps, ...
+    timings: dict = field(default_factory=dict)
+    plugins: dict = field(default_factory=dict)  # kind -> {name, version, source}
+    variant: object | None = None  # loader.Variant when known (needed to simulate)
+
+    @property
+    def volume_fraction(self) -> float:
+        return float(self.tube.mean())
+
+
+def from_results(results: list) -> dict[str, VariantData]:
+    out = {}
+    for r in results:
+        v = r.variant
+        out[v.name] = VariantData(
+            name=v.name, grid=v.grid, sample_grid=v.sample_grid, tube=np.asarray(r.failing, bool),
+            value=r.solution.value, target=r.target, mode=v.spec.analysis.type, horizon=v.spec.analysis.horizon,
+            diagnostics={k.split("/", 1)[1]: np.asarray(x) for k, x in r.sampled.items() if k.startswith("diagnostics/")},
+            solver={"stop_reason": r.solution.stop_reason, "time_reached": float(r.solution.time),
+                    "steps": int(r.solution.steps)},
+            timings={k: float(x) for k, x in r.timings.items()},
+            plugins=plugin_info(v), variant=v,
+        )
+    return out
+
+
+def plugin_info(variant) -> dict:
+    return {k: {"name": c.name, "version": c.registration.version, "source": c.registration.source}
+            for k, c in variant.plugins.items()}
+
+
+def _axis_from(ds, name: str, meta=None) -> Axis:
+    nodes = np.asarray(ds[...], dtype=np.float64)
+    attrs = meta.attrs if meta is not None else ds.attrs
+    periodic = bool(attrs.get("periodic", False))
+    unit, label = str(attrs.get("unit", "")), str(attrs.get("label", ""))
+    if len(nodes) < 2:
+        return Axis(name, float(nodes[0]), float(nodes[0]), len(nodes), periodic, unit, label)
+    spacing = float(nodes[1] - nodes[0])
+    hi = float(nodes[0] + spacing * len(nodes)) if periodic else float(nodes[-1])
+    return Axis(name, float(nodes[0]), hi, len(nodes), periodic, unit, label)
+
+
+def from_h5(path: Path, loaded=None) -> dict[str, VariantData]:
+    """Read every variant of a results.h5; attach the spec's variants when `loaded` is given."""
+    import h5py
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "results.h5"
+    if not path.exists():
+        raise UserError(f"{path}: no results here; run `visreach verify SPEC --out {path.parent}` first")
+    summary = {}
+    sfile = path.parent / "summary.json"
+    if sfile.exists():
+        try:
+            summary = json.loads(sfile.read_text()).get("variants", {})
+        except (OSError, ValueError):
+            summary = {}
+    out = {}
+    try:
+        fh = h5py.File(path, "r")
+    except OSError as exc:
+        raise UserError(f"{path}: not a readable results file ({exc})") from None
+    with fh:
+        names = json.loads(fh.attrs.get("variants", "[]")) or list(fh.keys())
+        for name in names:
+            g = fh[name]
+            states = json.loads(g.attrs["states"])
+            grid = Grid(tuple(_axis_from(g[f"grid/{s}"], s) for s in states))
+            sample = Grid(tuple(_axis_from(g[f"sample_grid/{s}"], s, g[f"grid/{s}"]) for s in states))
+            diags = {k: np.asarray(g["diagnostics"][k][...]) for k in g.get("diagnostics", {})}
+            info = summary.get(name, {})
+            out[name] = VariantData(
+                name=name, grid=grid, sample_grid=sample, tube=np.asarray(g["tube"][...], bool),
+                value=np.asarray(g["value"][...]), target=np.asarray(g["target"][...], dtype=np.float64),
+                mode=str(g.attrs["mode"]), horizon=float(g.attrs["horizon"]), diagnostics=diags,
+                solver={"stop_reason": str(g.attrs["stop_reason"]), "time_reached": float(g.attrs["time_reached"]),
+                        "steps": int(g.attrs["steps"])},
+                timings=dict(info.get("timings_s", {})),
+                plugins={k: {kk: vv for kk, vv in p.items() if kk != "config"} for k, p in info.get("plugins", {}).items()},
+                variant=loaded.variants.get(name) if loaded is not None else None,
+            )
+    return out
+
+
+def estimate_map(data: VariantData) -> dict[str, str]:
+    """Diagnostics that estimate a state: {diagnostic: state}.
+
+    The rule: the policy class (or its config) may declare `state_estimates = {"cte": "px", "he":
+    "theta"}` (a mapping named `estimates` is read too); otherwise a diagnostic whose name is a state
+    (or `<state>_est`, `<state>_hat`, `est_<state>`) estimates it.
+    """
+    from collections.abc import Mapping
+
+    states = data.grid.names
+    declared = {}
+    if data.variant is not None:
+        cls, config = data.variant.policy.registration.cls, data.variant.policy.config
+        for holder in (config, cls):
+            for attr in ("state_estimates", "estimates"):
+                value = getattr(holder, attr, None)
+                if isinstance(value, Mapping) and not declared:
+                    declared = {str(k): str(v) for k, v in value.items()}
+    found = {}
+    for diag in data.diagnostics:
+        if diag in declared and declared[diag] in states:
+            found[diag] = declared[diag]
+            continue
+        for s in states:
+            if diag in (s, f"{s}_est", f"{s}_hat", f"est_{s}", f"{s}_estimate"):
+                found[diag] = s
+    return found

@@ -1,0 +1,147 @@
+"""Closed-loop trajectories with the real sensor and policy, and the images seen along them."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..simulate import ClosedLoop
+
+DEFAULT_DT = 0.1  # one camera frame per 0.1 s, the control held in between
+
+
+@dataclass
+class Trajectory:
+    variant: str
+    states_names: tuple[str, ...]
+    times: np.ndarray  # [T]
+    states: np.ndarray  # [T, n]
+    controls: np.ndarray  # [T, m]
+    failed: bool
+    failure_time: float | None
+    frames: list = field(default_factory=list)  # (time, image) every k-th observation, when images
+    renders: int = 0
+    wall_s: float = 0.0
+
+    @property
+    def x0(self) -> dict[str, float]:
+        return {n: float(x) for n, x in zip(self.states_names, self.states[0])}
+
+    @property
+    def end(self) -> dict[str, float]:
+        last = self.index_end
+        return {n: float(x) for n, x in zip(self.states_names, self.states[last])}
+
+    @property
+    def index_end(self) -> int:
+        if self.failure_time is None:
+            return len(self.times) - 1
+        return int(np.searchsorted(self.times, self.failure_time - 1e-9))
+
+    def to_json(self, points: bool = False) -> dict:
+        out = {"variant": self.variant, "x0": self.x0, "failed": bool(self.failed),
+               "failure_time_s": self.failure_time, "end_state": self.end, "renders": self.renders,
+               "wall_s": round(self.wall_s, 3)}
+        if points:
+            out["times"] = self.times.tolist()
+            out["states"] = self.states.tolist()
+            out["controls"] = self.controls.tolist()
+        return out
+
+
+def is_image(obs) -> bool:
+    a = np.asarray(obs)
+    return (a.ndim == 3 and a.shape[-1] in (1, 3, 4) and a.shape[0] >= 8 and a.shape[1] >= 8) or \
+        (a.ndim == 2 and min(a.shape) >= 8)
+
+
+def to_rgb(obs) -> np.ndarray:
+    a = np.asarray(obs)
+    if a.dtype != np.uint8:
+        a = np.clip(a * (255.0 if a.max() <= 1.0 else 1.0), 0, 255).astype(np.uint8)
+    if a.ndim == 2:
+        a = np.repeat(a[..., None], 3, axis=-1)
+    if a.shape[-1] == 1:
+        a = np.repeat(a, 3, axis=-1)
+    return a[..., :3]
+
+
+class CountingSensor:
+    """Wraps a sensor: counts the observations it renders and optionally modifies each one."""
+
+    def __init__(self, inner, modify=None):
+        self.inner, self.modify, self.renders = inner, modify, 0
+
+    def observe(self, states: np.ndarray) -> np.ndarray:
+        obs = self.inner.observe(states)
+        self.renders += int(np.asarray(states).shape[0])
+        if self.modify is not None:
+            obs = self.modify(obs, states)
+        return obs
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def open_loop(variant, modify=None) -> tuple[ClosedLoop, CountingSensor]:
+    loop = ClosedLoop(variant)
+    counter = CountingSensor(loop.sensor, modify)
+    loop.sensor = counter
+    return loop, counter
+
+
+def simulate(variant, x0: np.ndarray, horizon: float | None = None, dt: float = DEFAULT_DT, frames: int = 8,
+             modify=None, loop: tuple | None = None, keep_all_frames: bool = False) -> list[Trajectory]:
+    """One rollout per row of x0 [K, n] with `variant`'s sensor and policy (control held per frame).
+
+    Keeps `frames` evenly spaced camera images per trajectory (all of them with keep_all_frames)."""
+    horizon = variant.spec.analysis.horizon if horizon is None else horizon
+    x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
+    own = loop is None
+    cl, counter = open_loop(variant, modify) if own else loop
+    before = counter.renders
+    t0 = time.perf_counter()
+    try:
+        ro = cl.rollout(x0, horizon, dt, keep_observations=True, hold=True)
+    finally:
+        if own:
+            cl.close()
+    wall = time.perf_counter() - t0
+    renders = counter.renders - before
+    names = tuple(variant.system.states)
+    out = []
+    for b in range(x0.shape[0]):
+        ft = float(ro.failure_time[b]) if np.isfinite(ro.failure_time[b]) else None
+        traj = Trajectory(variant.name, names, ro.times, ro.states[:, b], ro.controls[:, b], bool(ro.failed[b]), ft,
+                          renders=renders // x0.shape[0], wall_s=wall / x0.shape[0])
+        obs = ro.observations or []
+        if obs and is_image(np.asarray(obs[0])[b]):
+            last = min(len(obs) - 1, traj.index_end)
+            if keep_all_frames:
+                pick = range(last + 1)
+            else:
+                pick = sorted(set(np.linspace(0, last, max(1, min(frames, last + 1))).round().astype(int).tolist()))
+            traj.frames = [(float(ro.times[i]), to_rgb(np.asarray(obs[i])[b])) for i in pick]
+        out.append(traj)
+    return out
+
+
+def topdown_axes(variant=None, grid=None) -> tuple[str, str]:
+    """The plane to draw trajectories on: the sensor's pose position states when it names them
+    (sapien-runway: pose.x, pose.y), else the first two states with the same unit, else the first two."""
+    names = tuple(grid.names if grid is not None else variant.system.states)
+    if variant is not None:
+        pose = getattr(variant.sensor.config, "pose", None)
+        if pose is not None and getattr(pose, "x", None) in names and getattr(pose, "y", None) in names:
+            return pose.x, pose.y
+    if grid is not None:
+        for i, a in enumerate(grid.axes):
+            for b in grid.axes[i + 1:]:
+                if a.unit and a.unit == b.unit:
+                    return a.name, b.name
+    return names[0], names[1]
