@@ -57,9 +57,13 @@ set_option = click.option("--set", "overrides", multiple=True, metavar="KEY=VALU
 @click.option("--workers", type=click.IntRange(1, 256), help="Sampling worker processes (default: one per core).")
 @click.option("--variant", "variants", multiple=True, help="Solve only these variants (repeatable).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
-def verify(spec, out, overrides, workers, variants, quiet):
+@click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="Where sampling runs: a process pool here, or a Ray cluster.")
+@click.option("--address", default=None, help="Ray cluster address (default: start a local Ray).")
+@click.option("--gpus-per-worker", type=click.FloatRange(0), default=0.0, help="GPUs each Ray worker asks for.")
+def verify(spec, out, overrides, workers, variants, quiet, executor, address, gpus_per_worker):
     """Sample the closed-loop field, solve the reachability problem and write the results."""
-    from .engine import verify as run_verify
+    from .engine import Executor, verify as run_verify
     from .lock import RunLock
     from .progress import Reporter
 
@@ -72,7 +76,8 @@ def verify(spec, out, overrides, workers, variants, quiet):
     started = time.perf_counter()
     with RunLock(out_dir):
         try:
-            run_verify(loaded, out_dir, workers, list(variants) or None, reporter, log=click.echo)
+            run_verify(loaded, out_dir, workers, list(variants) or None, reporter, log=click.echo,
+                       executor=Executor(executor, workers, address, gpus_per_worker))
         except KeyboardInterrupt:
             click.echo(f"\ninterrupted: finished batches are kept in {out_dir / 'fields'}; "
                        "run the same command again to resume", err=True)

@@ -62,7 +62,30 @@ def field_material(variant: Variant) -> dict:
     }
 
 
-def sample_field(variant: Variant, out: Path, workers: int, reporter: Reporter, log: Log) -> tuple[dict, bool, Path]:
+@dataclass(frozen=True)
+class Executor:
+    """Where sampling runs: `local` (a process pool on this machine) or `ray` (a Ray cluster)."""
+
+    kind: str = "local"
+    workers: int | None = None
+    address: str | None = None
+    gpus_per_worker: float = 0.0
+
+    def run(self, recipe: Recipe, batches: list[int], on_result) -> None:
+        if self.kind == "ray":
+            from .ray_executor import run_batches_ray
+
+            run_batches_ray(recipe, batches, self.n_workers, on_result, self.address, self.gpus_per_worker)
+        else:
+            run_batches(recipe, batches, self.n_workers, on_result)
+
+    @property
+    def n_workers(self) -> int:
+        return self.workers or default_workers()
+
+
+def sample_field(variant: Variant, out: Path, executor: "Executor | int", reporter: Reporter, log: Log) -> tuple[dict, bool, Path]:
+    executor = executor if isinstance(executor, Executor) else Executor(workers=executor)
     plan = Plan.make(variant.sample_grid, variant.system.depends_on, variant.spec.analysis.batch_size)
     # The batch layout is part of the key: it fixes how the store file is cut.
     material = dict(field_material(variant), layout=(plan.poses_per_batch, plan.n_batches))
@@ -79,8 +102,9 @@ def sample_field(variant: Variant, out: Path, workers: int, reporter: Reporter, 
         if done.any():
             log(f"[{variant.name}] resuming: {int(done.sum())} of {plan.n_batches} batches already stored")
         renders = plan.n_poses
+        where = f" on Ray{' at ' + executor.address if executor.address else ''}" if executor.kind == "ray" else ""
         log(f"[{variant.name}] sampling {variant.sample_grid.size:,} states ({renders:,} observations) "
-            f"with {workers} worker(s)")
+            f"with {executor.n_workers} worker(s){where}")
         recipe = Recipe(variant.system, variant.dynamics, variant.sensor, variant.policy, plan)
         total = variant.sample_grid.size
         with reporter.task(f"sampling {variant.name}", total=total, unit="states",
@@ -91,7 +115,7 @@ def sample_field(variant: Variant, out: Path, workers: int, reporter: Reporter, 
                 store.write(fh, batch, rows, f, u, diag)
                 advance(f.shape[0] * f.shape[1])
 
-            run_batches(recipe, todo, workers, on_result)
+            executor.run(recipe, todo, on_result)
     raw = store.read()
     return {k: plan.to_grid(v) for k, v in raw.items()}, reused, store.path
 
@@ -129,17 +153,18 @@ def solve_variant(variant: Variant, sampled: dict, reporter: Reporter) -> tuple[
 
 
 def verify(loaded: LoadedSpec, out: Path, workers: int | None = None, variants: list[str] | None = None,
-           reporter: Reporter | None = None, log: Log = print, report: bool = True) -> list[VariantResult]:
+           reporter: Reporter | None = None, log: Log = print, report: bool = True,
+           executor: Executor | None = None) -> list[VariantResult]:
     from .results import write_results
 
     reporter = reporter or Reporter(enabled=False)
-    workers = workers or default_workers()
+    executor = executor or Executor(workers=workers)
     out.mkdir(parents=True, exist_ok=True)
     chosen = [loaded.variants[v] for v in (variants or loaded.variants)]
     results = []
     for variant in chosen:
         t0 = time.perf_counter()
-        sampled, reused, store_path = sample_field(variant, out, workers, reporter, log)
+        sampled, reused, store_path = sample_field(variant, out, executor, reporter, log)
         t1 = time.perf_counter()
         solution, target, obstacle = solve_variant(variant, sampled, reporter)
         t2 = time.perf_counter()

@@ -1,0 +1,104 @@
+"""Field-sampling throughput on the TaxiNet spec, side by side in one run.
+
+Prints the raw renderer rate (the physical limit here: one process pinned to one core, camera only),
+then the full pipeline (render + TinyTaxiNet + dynamics + HDF5 store) with 1 and with 2 workers,
+each on a fresh store, start-up included and separately excluded.
+
+    .venv/bin/python benchmarks/sampling.py [--states 4000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from visreach.core.loader import load_spec  # noqa: E402
+from visreach.core.progress import Reporter  # noqa: E402
+from visreach.core.sampling import pin_to_core  # noqa: E402
+
+
+def grid_overrides(n: int) -> list[str]:
+    side = max(2, round(n ** (1 / 3)))
+    return [f"system.states.{s}.points={side}" for s in ("px", "py", "theta")] + [
+        f"analysis.sample_points.{s}={side}" for s in ("px", "py", "theta")]
+
+
+def raw_renderer(loaded, n: int) -> float:
+    variant = loaded.base
+    pin_to_core(0)
+    sensor = variant.sensor.create(variant.system)
+    states = variant.sample_grid.sub(variant.system.depends_on).states()[:n]
+    sensor.observe(states[:16])  # the first picture of a process costs seconds
+    t = time.perf_counter()
+    for start in range(0, len(states), 512):
+        sensor.observe(states[start:start + 512])
+    rate = len(states) / (time.perf_counter() - t)
+    sensor.close()
+    os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+    return rate
+
+
+def pipeline(loaded, workers: int) -> tuple[float, float, int]:
+    from visreach.core import engine
+
+    out = Path(tempfile.mkdtemp(prefix="visreach-bench-"))
+    marks = []
+    reporter = Reporter(enabled=False)
+    original = engine.run_batches
+
+    def timed(recipe, batches, workers_, on_result):
+        def wrapped(*args):
+            on_result(*args)
+            marks.append(time.perf_counter())
+        return original(recipe, batches, workers_, wrapped)
+
+    engine.run_batches = timed
+    try:
+        t0 = time.perf_counter()
+        engine.sample_field(loaded.base, out, workers, reporter, log=lambda m: None)
+        total = time.perf_counter() - t0
+    finally:
+        engine.run_batches = original
+        shutil.rmtree(out, ignore_errors=True)
+    n = loaded.base.sample_grid.size
+    # Steady state: from the first finished batch per worker to the last, so process start-up and
+    # the first picture are left out.
+    per_batch = n / len(marks)
+    steady = (len(marks) - workers) * per_batch / max(marks[-1] - marks[workers - 1], 1e-9) if len(marks) > workers else float("nan")
+    return n / total, steady, n
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--states", type=int, default=8000)
+    parser.add_argument("--batch", type=int, default=500)
+    args = parser.parse_args()
+    overrides = grid_overrides(args.states) + [f"analysis.batch_size={args.batch}"]
+    loaded = load_spec(ROOT / "specs" / "taxinet.yaml", overrides)
+    cfg = loaded.base.sensor.config.camera
+    print(f"taxinet morning camera {cfg.width}x{cfg.height}, {loaded.base.sample_grid.size} states, "
+          f"batches of {args.batch}, {os.cpu_count()} cores")
+    raw = raw_renderer(loaded, min(args.states, 3000))
+    print(f"raw renderer, 1 process pinned:      {raw:8.1f} images/s")
+    results = {}
+    for workers in (1, 2):
+        total, steady, n = pipeline(loaded, workers)
+        results[workers] = steady
+        print(f"pipeline, {workers} worker(s):              {steady:8.1f} states/s steady "
+              f"({total:.1f} states/s with start-up, {n} states)")
+    print(f"pipeline / raw renderer (1 worker):  {results[1] / raw:8.2f}  (target >= 0.90)")
+    print(f"2 workers / 1 worker:                {results[2] / results[1]:8.2f}  (target >= 1.60)")
+
+
+if __name__ == "__main__":
+    main()
