@@ -1,6 +1,5 @@
 """The tiny-taxinet policy: network shape, weights files (good and bad), law, controls, diagnostics."""
 
-import json
 import pickle
 from pathlib import Path
 
@@ -14,8 +13,6 @@ from visreach.core.errors import UserError
 from visreach.plugins.policies import tiny_taxinet
 from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy, preprocess
 
-ROOT = Path(__file__).resolve().parents[2]
-SHIPPED = ROOT / "specs" / "models" / "tiny_taxinet.pt"
 
 
 def system(spec_dir, controls=("phi",)):

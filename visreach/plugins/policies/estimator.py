@@ -1,8 +1,8 @@
 """Estimator policies: a torch network estimates named quantities from the observation, then a
 state-feedback law, written as spec expressions over those estimates, gives the controls.
 
-`torch-estimator` runs a user's TorchScript network (saved with `torch.jit.save`), so a user plugs
-in a network without writing Python. Built-in architectures (e.g. `tiny-taxinet`) subclass
+`torch-estimator` runs a user's network, a TorchScript file (`torch.jit.save`) or an exported program
+(`.pt2`, `torch.export.save`), so a user plugs in a network without writing Python. Built-in architectures (e.g. `tiny-taxinet`) subclass
 `EstimatorPolicy` and supply their own network and preprocessing.
 
 The estimates are returned as diagnostics (one value per state), for error heat maps.
@@ -15,7 +15,7 @@ import pickle
 import re
 import warnings
 from pathlib import Path
-from typing import Callable, ClassVar, Literal, Mapping, Sequence
+from typing import Callable, ClassVar, Literal, Mapping
 
 import numpy as np
 import torch
@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from visreach.core.contracts import Action, Policy, System
 from visreach.core.errors import UserError
-from visreach.core.expr import BatchFunction, ExpressionError
+from visreach.core.expr import BatchFunction
 from visreach.core.hookspecs import hookimpl
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -75,14 +75,6 @@ def _crop(x: torch.Tensor, crop: Crop | None, what: str) -> torch.Tensor:
     _check_crop(crop, x.shape[-1], x.shape[-2])
     left, top, right, bottom = crop
     return x[..., top:bottom, left:right]
-
-
-def _grayscale(x: torch.Tensor) -> torch.Tensor:
-    """[B, C, H, W] -> [B, H, W]; RGB(A) by luma, one channel as is."""
-    if x.shape[1] == 1:
-        return x[:, 0]
-    r, g, b = x[:, 0], x[:, 1], x[:, 2]
-    return LUMA[0] * r + LUMA[1] * g + LUMA[2] * b
 
 
 def _resize(gray: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:

@@ -138,26 +138,38 @@ def errors(net, images, rows) -> dict:
 
 
 def train(net, images, rows, epochs, lr, batch, seed, log=print):
+    """Adam over batches of `batch` images with all their labels, so each image is encoded once per step."""
     torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-5)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, epochs))
     imgs = torch.from_numpy(images)
+    order = np.argsort(rows[:, 0], kind="stable")
+    rows = rows[order]
+    image_of = rows[:, 0].astype(np.int64)
+    starts = np.searchsorted(image_of, np.arange(len(images) + 1))
     r = torch.from_numpy(rows)
     n = len(rows)
     t_start = time.perf_counter()
     for ep in range(epochs):
         net.train()
-        perm = torch.randperm(n)
+        perm = rng.permutation(len(images))
         total = 0.0
-        for s in range(0, n, batch):
-            idx = perm[s:s + batch]
-            b = r[idx]
-            pred = net(imgs[b[:, 0].long()], b[:, 1:3], b[:, 3], b[:, 4])
+        for s in range(0, len(perm), batch):
+            chosen = perm[s:s + batch]
+            row_idx = np.concatenate([np.arange(starts[i], starts[i + 1]) for i in chosen])
+            if not len(row_idx):
+                continue
+            local = np.searchsorted(chosen[np.argsort(chosen)], image_of[row_idx])
+            sorted_imgs = chosen[np.argsort(chosen)]
+            feats = net.encode(imgs[torch.from_numpy(sorted_imgs)])
+            b = r[torch.from_numpy(row_idx)]
+            pred = net.waypoint(feats[torch.from_numpy(local)], b[:, 1:3], b[:, 3], b[:, 4])
             loss = _loss(pred, b[:, 5:8])
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total += loss.item() * len(idx)
+            total += loss.item() * len(row_idx)
         sched.step()
         log(f"epoch {ep + 1:3d}/{epochs}: train loss {total / n:.4f} ({time.perf_counter() - t_start:.0f} s)")
     net.eval()
@@ -175,9 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--test-goals", type=int, default=3, help="random goals in the test rooms (besides --test-goal)")
     ap.add_argument("--test-goal", type=float, nargs=2, default=(11.0, 9.5), help="a goal in the test rooms (the spec's)")
     ap.add_argument("--labels-per-image", type=int, default=3)
-    ap.add_argument("--epochs", type=int, default=14)
+    ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--lr", type=float, default=2e-3)
-    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--batch", type=int, default=48, help="images per step (with all their labels)")
     ap.add_argument("--width", type=int, default=64)
     ap.add_argument("--height", type=int, default=64)
     ap.add_argument("--lookahead", type=float, default=1.0, help="expert look-ahead along the optimal path (m)")
