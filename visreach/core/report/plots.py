@@ -72,7 +72,7 @@ def tube_slice(datas: dict, axes: tuple[str, str], at: dict, title: str, markers
     styles = styles or variant_styles(list(datas))
     first = next(iter(datas.values()))
     grid = first.grid
-    fig, ax = plt.subplots(figsize=(6.6, 4.9), dpi=100)
+    fig, ax = plt.subplots(figsize=(8.2, 4.6), dpi=100)
     xa, ya = grid.axis(axes[0]), grid.axis(axes[1])
     X, Y = np.meshgrid(xa.nodes, ya.nodes, indexing="ij")
     target = slice_of(first.target, grid, axes, at)
@@ -112,7 +112,7 @@ def tube_slice(datas: dict, axes: tuple[str, str], at: dict, title: str, markers
     ax.set_ylabel(axis_label(ya))
     shown = at_text(grid, _nodes_at(grid, axes, at))
     ax.set_title(f"{title}" + (f"\nat {shown}" if shown else ""), fontsize=11)
-    ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.92)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.95)
     ax.grid(alpha=0.25)
     fig.tight_layout()
     return png(fig)
@@ -220,14 +220,16 @@ def topdown(grid, axes: tuple[str, str], trajectories: list[tuple[str, object, s
         fail = (target <= 0).any(axis=other) if other else target <= 0
         if i > j:
             fail = fail.T
-        # the failure set, continued beyond the grid's downtrack range as it depends on the across state only
-        across = fail.all(axis=1) if fail.all(axis=1).any() and (fail == fail[:, :1]).all() else None
-        if across is not None:
+        # a failure set that depends on the across state only (runway edges): drawn as bands with
+        # their edges where the level function crosses zero (linear interpolation), over any range
+        profile = _profile(target, i, j, other)
+        if profile is not None:
             xs = xa.nodes
-            edges = np.flatnonzero(np.diff(across.astype(int)))
-            ax.fill_between(xs, lo_y, hi_y, where=across, color=FAILURE_GREY, step="mid", zorder=0)
-            for e in edges:
-                ax.axvline((xs[e] + xs[e + 1]) / 2, color="black", lw=1.2, zorder=1)
+            for e in np.flatnonzero(np.sign(profile[:-1]) != np.sign(profile[1:])):
+                x_edge = xs[e] + (xs[e + 1] - xs[e]) * profile[e] / (profile[e] - profile[e + 1])
+                ax.axvline(x_edge, color="black", lw=1.4, zorder=1)
+                lo_x, hi_x = (x_edge, xs[-1] + xa.spacing) if profile[e + 1] <= 0 else (xs[0] - xa.spacing, x_edge)
+                ax.axvspan(lo_x, hi_x, color=FAILURE_GREY, zorder=0)
         elif fail.any():
             ax.contourf(X, Y, fail.astype(float), levels=[0.5, 1.5], colors=[FAILURE_GREY], zorder=0)
         handles.append(Patch(facecolor=FAILURE_GREY, edgecolor="black", label="failure set (edges in black)"))
@@ -247,7 +249,8 @@ def topdown(grid, axes: tuple[str, str], trajectories: list[tuple[str, object, s
     handles.append(Line2D([], [], marker="o", ls="", color="grey", mec="black", label="start"))
     handles.append(Line2D([], [], marker="X", ls="", color="grey", mec="black", ms=8, label="failure"))
     ax.set_xlim(xa.lo, xa.nodes[-1])
-    ax.set_ylim(lo_y, hi_y)
+    pad = 0.04 * (hi_y - lo_y)
+    ax.set_ylim(lo_y - pad, hi_y + pad)
     ax.set_xlabel(axis_label(xa))
     ax.set_ylabel(axis_label(ya))
     ax.set_title(title, fontsize=10)
@@ -255,6 +258,15 @@ def topdown(grid, axes: tuple[str, str], trajectories: list[tuple[str, object, s
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, ncol=1, framealpha=0.95)
     fig.tight_layout()
     return png(fig)
+
+
+def _profile(target, i: int, j: int, other: tuple) -> np.ndarray | None:
+    """The level function along axis i when it depends on that axis only, else None."""
+    t = np.moveaxis(np.asarray(target, dtype=np.float64), i, 0)
+    flat = t.reshape(t.shape[0], -1)
+    if np.allclose(flat, flat[:, :1], atol=1e-9 * (1 + np.abs(flat).max())):
+        return flat[:, 0]
+    return None
 
 
 def image_strip(frames: list, title: str, captions: list[str] | None = None, cols: int = 4):

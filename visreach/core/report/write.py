@@ -337,6 +337,11 @@ def _set_html(fs, j: dict, figures: dict, grid) -> str:
                      H.Raw("<br>".join(outcomes) or "-")])
     parts.append(H.table(["mode", "cells", "of grid", "of set", "bounding box", "representative (most interior)",
                           "depth [cells]", "closed loop from the representative"], rows, (1, 2, 3, 6)))
+    thin = [f"M{m['id']}" for m in j["modes"] if m["depth_cells"] <= 1.0]
+    if thin:
+        parts.append(f'<p class="note">{", ".join(thin)}: one cell thick at this grid\'s resolution, so the '
+                     "representative lies on the tube's boundary and a rollout from it may not fail; a finer grid "
+                     "resolves such modes.</p>")
     if "figure" in j:
         parts.append(H.img(figures[j["figure"].split("/")[-1][:-4]], "failure modes",
                            "Each mode's states projected on the planes (union over the other states); stars: "
