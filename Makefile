@@ -13,6 +13,9 @@ verify: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+	$(BIN)/python -c "import setuptools" 2>/dev/null || $(BIN)/python -m pip install -q --disable-pip-version-check "setuptools>=68"
+	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e examples/visreach-pendulum
+	$(BIN)/python -m pytest -q examples/visreach-pendulum
 
 bench: setup
 	$(BIN)/python benchmarks/solver.py

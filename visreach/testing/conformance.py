@@ -46,6 +46,8 @@ CHECKS: dict[str, str] = {
     "spawn": "created in a freshly spawned worker process, the plugin gives bit-identical output, and "
              "close() runs there",
     "close": "close() runs, and a second close() does not raise",
+    "registration": "check_registered only: the registry finds the class under its kind and name through "
+                    "the given entry point, which loaded without errors",
     "semantics": "solver only: the solution has the grid's shape, a time within the horizon, a known stop "
                  "reason, the requested snapshots, progress within [0, horizon], and (brt) a tube that "
                  "contains the failure set",

@@ -14,6 +14,9 @@ import pytest  # noqa: E402
 
 from visreach.testing import make_system  # noqa: E402
 
+# visreach's fixtures for plugin tests: visreach_registry, visreach_system, visreach_cli
+pytest_plugins = ["visreach.testing.pytest_plugin"]
+
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "specs" / "pendulum.yaml"
 

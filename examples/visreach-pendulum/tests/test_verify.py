@@ -1,28 +1,19 @@
 """specs/pendulum.yaml end to end through the `visreach` command, on a small grid."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from conftest import SPEC
+SPEC = Path(__file__).resolve().parents[1] / "specs" / "pendulum.yaml"
 
 
-def visreach(*args, plugins="pendulum", cwd=None):
-    exe = Path(sys.executable).with_name("visreach")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "visreach.core.cli"]
-    env = dict(os.environ, VISREACH_PLUGINS=plugins)
-    return subprocess.run(cmd + list(args), env=env, capture_output=True, text=True, cwd=cwd, timeout=900)
-
-
-def test_verify_the_spec_on_a_small_grid(tmp_path):
+def test_verify_the_spec_on_a_small_grid(tmp_path, visreach_cli):
     out = tmp_path / "run"
-    res = visreach("verify", str(SPEC), "--out", str(out), "--workers", "1", "--quiet",
-                   "--set", "system.states.theta.points=21", "--set", "system.states.omega.points=21")
+    res = visreach_cli("verify", str(SPEC), "--out", str(out), "--workers", "1", "--quiet",
+                       "--set", "system.states.theta.points=21", "--set", "system.states.omega.points=21",
+                       plugins="pendulum")
     assert res.returncode == 0, res.stdout + res.stderr
     summary = json.loads((out / "summary.json").read_text())
     variants = summary["variants"]
@@ -43,14 +34,21 @@ def test_verify_the_spec_on_a_small_grid(tmp_path):
     assert (out / "slices").is_dir()
 
 
-def test_a_misspelt_camera_key_is_a_spec_error_with_its_place(tmp_path):
+def test_a_misspelt_camera_key_is_a_spec_error_with_its_place(tmp_path, visreach_cli):
     spec = tmp_path / "bad.yaml"
     spec.write_text(SPEC.read_text().replace("config: {size: 32}", "config: {sise: 32}"))
-    res = visreach("validate", str(spec))
+    res = visreach_cli("validate", spec, plugins="pendulum")
     assert res.returncode == 1
     assert "sensor.config.sise" in res.stderr and "unknown key" in res.stderr
 
 
-def test_without_the_entry_point_the_plugins_are_unknown():
-    res = visreach("validate", str(SPEC), plugins="")
+def test_without_the_entry_point_the_plugins_are_unknown(visreach_cli):
+    res = visreach_cli("validate", SPEC, plugins="")
     assert res.returncode == 1 and "no sensor plugin named 'pendulum-camera'" in res.stderr
+
+
+def test_the_registry_lists_the_three_plugins(visreach_registry):
+    registry = visreach_registry("pendulum")
+    ours = {(r.kind, r.name) for r in registry if r.source.startswith("visreach-pendulum")}
+    assert ours == {("dynamics", "pendulum"), ("sensors", "pendulum-camera"), ("policies", "pendulum-moments")}
+    assert not registry.broken
