@@ -120,8 +120,7 @@ def work_hj(args) -> dict:
 def spawn(worker: str, accuracy: str, converge: float | None, args, out: Path) -> dict:
     cmd = [sys.executable, __file__, "--worker", worker, "--accuracy", accuracy, "--points", str(args.points),
            "--horizon", str(args.horizon), "--out", str(out)]
-    if converge:
-        cmd += ["--converge", str(converge)]
+    cmd += ["--converge", str(converge or 0)]  # 0: run to the horizon
     res = subprocess.run(cmd, capture_output=True, text=True, env=os.environ.copy())
     if res.returncode:
         raise RuntimeError(f"{worker} {accuracy} failed:\n{res.stderr[-3000:]}")

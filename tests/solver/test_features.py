@@ -197,3 +197,26 @@ def test_registers_through_the_hook():
     levelset.register_solvers(registered.append)
     assert registered == [LevelSetSolver] and LevelSetSolver.name == "levelset"
     assert LevelSetSolver.Config is LevelSetConfig
+
+
+def _cuda() -> bool:
+    try:
+        import torch
+    except ImportError:  # pragma: no cover
+        return False
+    return torch.cuda.is_available()
+
+
+@pytest.mark.skipif(not _cuda(), reason="torch sees no CUDA device")
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_cuda_matches_cpu(scheme):  # pragma: no cover - needs a GPU
+    grid = Grid((Axis("x", -1.0, 1.0, 41), Axis("y", -1.0, 1.0, 37), Axis("a", 0.0, 2 * np.pi, 24, periodic=True)))
+    X, Y, A = mesh(grid)
+    field = np.stack([-Y + 0.2 * np.cos(A), X, np.sin(A) + 0.5], -1)
+    p = problem(grid, field, "brt", np.hypot(X - 0.4, Y) - 0.3, 0.7, output_times=(0.2,))
+    cpu = run(p, scheme=scheme, device="cpu", dtype="float64")
+    gpu = run(p, scheme=scheme, device="cuda", dtype="float64")
+    assert gpu.info["device"] == "cuda" and gpu.steps == cpu.steps
+    np.testing.assert_allclose(gpu.value, cpu.value, atol=1e-9)
+    auto = run(p, scheme=scheme)
+    assert auto.info["device"] == "cuda" and auto.value.dtype == np.float32

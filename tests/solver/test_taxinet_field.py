@@ -19,7 +19,7 @@ def taxinet_field(px, py, th):
                      np.degrees(np.tan(np.radians(phi)))], -1)
 
 
-def _fails(states, horizon=10.0, dt=0.005):
+def _fails(states, horizon=10.0, dt=0.01):
     """RK4 on the closed loop; True where |px| >= 10 at some time in [0, horizon]."""
     x = states.copy()
     failed = np.abs(x[:, 0]) >= 10

@@ -119,6 +119,5 @@ def _row(P, pb, ob, n, pstrides, C, u0, out, a, b, dt, code, restrict, rowmax, K
 def set_threads(n: int | None) -> int:
     import numba
 
-    if n is not None:
-        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(min(n or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
     return numba.get_num_threads()

@@ -337,7 +337,11 @@ class _TorchEngine:
                 if self.restrict:
                     L.clamp_(max=0)
                 L.mul_(dt).add_(u)
-                u = L if a == 0.0 else L.mul_(b).add_(u0, alpha=a)
+                if b != 1.0:
+                    L.mul_(b)
+                if a != 0.0:
+                    L.add_(u0, alpha=a)
+                u = L
             if self.target is not None:
                 torch.minimum(u, self.target, out=u)
                 if self.neg_obstacle is not None:
