@@ -341,3 +341,20 @@ def test_no_vulkan_device_is_a_user_error():
     assert "apt-get install -t bookworm-backports mesa-vulkan-drivers" in r.stdout
     assert "Vulkan" in r.stdout
     assert "Traceback" not in r.stderr and "Traceback" not in r.stdout
+
+
+def test_no_device_errors_are_recognised():
+    from visreach.plugins.sensors.sapien_runway.sensor import _is_no_device
+
+    assert _is_no_device(RuntimeError("failed to find a rendering device"))
+    assert _is_no_device(RuntimeError("vk::Instance::vkCreateInstance: ErrorIncompatibleDriver"))
+    assert not _is_no_device(RuntimeError("Shader directory must contain gbuffer.vert"))
+
+
+def test_refuses_a_renderer_inherited_through_fork(sensors, monkeypatch):
+    from visreach.plugins.sensors.sapien_runway import scene
+
+    assert scene._RENDERER is not None  # the fixture's sensors started it in this process
+    monkeypatch.setattr(scene, "_RENDERER_PID", -1)  # as if this process were a forked child
+    with pytest.raises(RuntimeError, match="spawn"):
+        make()

@@ -17,6 +17,7 @@ at construction; `render` only moves the aircraft.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -91,12 +92,33 @@ def _boxes(boxes, material, faces=tuple(_FACES)) -> sapien.render.RenderShapeTri
     )
 
 
+_RENDERER = None
+_RENDERER_PID = None
+
+
+def _keep_renderer_alive():
+    """Hold SAPIEN's render engine for the life of the process: while it lives, compiled shader
+    pipelines survive the scenes that use them, so only the first scene in a process pays the
+    several seconds of shader compilation (without it, every new scene after the last one closed
+    pays again)."""
+    global _RENDERER, _RENDERER_PID
+    if _RENDERER is not None and _RENDERER_PID != os.getpid():
+        raise RuntimeError(
+            "sapien-runway: this process was forked after SAPIEN's renderer started in its parent; a Vulkan "
+            "device cannot be shared across fork, so start worker processes with the 'spawn' method"
+        )
+    if _RENDERER is None:
+        _RENDERER = sapien.render.SapienRenderer()
+        _RENDERER_PID = os.getpid()
+
+
 class RunwayScene:
     """One SAPIEN scene and camera; `render(px, py, heading_rad)` -> uint8 images [B, H, W, 3]."""
 
     def __init__(self, config: RunwaySensorConfig):
         self.config = config
         self.lighting: Lighting = lighting_for(config.time_of_day, config.runway.heading_deg)
+        _keep_renderer_alive()
         self.scene = sapien.Scene()  # render + physx systems (the wrapper's teardown expects physx)
         self._build_ground()
         self._build_markings()

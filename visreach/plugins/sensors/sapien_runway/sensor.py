@@ -20,12 +20,20 @@ VULKAN_HELP = (
 )
 
 
+_NO_DEVICE_SIGNS = (
+    "rendering device",  # SAPIEN: "failed to find a rendering device"
+    "initializationfailed",
+    "incompatibledriver",
+    "vkcreateinstance",
+    "libvulkan",
+    "vulkan library",
+    "no vulkan",
+)
+
+
 def _is_no_device(err: BaseException) -> bool:
-    text = str(err).lower()
-    return any(
-        s in text
-        for s in ("rendering device", "vulkan", "vk_", "physical device", "failed to find", "no device", "icd")
-    )
+    text = str(err).lower().replace(" ", "")
+    return any(s.replace(" ", "") in text for s in _NO_DEVICE_SIGNS)
 
 
 class RunwaySensor(Sensor):
