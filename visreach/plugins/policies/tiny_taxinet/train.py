@@ -234,6 +234,16 @@ def _without_data(argv: list[str]) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from visreach.core.errors import UserError
+
+    try:
+        return _main(argv)
+    except UserError as exc:  # e.g. no Vulkan device for the sensor: a message, not a traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     args = _parse(argv)
     if args.samples < 10:
         print("error: --samples must be at least 10", file=sys.stderr)
