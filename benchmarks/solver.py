@@ -7,8 +7,8 @@ Problem: px in [-11, 11] m, py in [100, 250] m, theta in [-30, 30] deg (not peri
 
 Every solve runs in its own subprocess (so peak RSS is its own, imports included) and is timed warm: the
 subprocess first solves a 0.05 s horizon (numba loads or compiles its kernel, jax traces and compiles)
-and reports that first-call time separately. Printed per solve: wall time, steps, time per step, peak
-RSS, fraction of cells in the tube; then, at each accuracy, levelset vs hj_reachability: the speed ratio
+and reports that first-call time separately. Printed per solve: wall time, steps, wall time per step,
+CPU time (user + system, all threads), first-call time, peak RSS, fraction of cells in the tube; then, at each accuracy, levelset vs hj_reachability: the speed ratio
 and the fraction of cells where the two tubes agree. Timings on a shared machine are noisy.
 """
 
@@ -49,6 +49,11 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+def _cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 # --------------------------------------------------------------------------------------------- workers
 def work_levelset(args) -> dict:
     sys.path.insert(0, str(ROOT))
@@ -68,11 +73,11 @@ def work_levelset(args) -> dict:
     first = time.perf_counter() - t0
     problem = Problem(grid, field, "brt", target, args.horizon)
     del field, target, PX
-    t0 = time.perf_counter()
+    c0, t0 = _cpu_s(), time.perf_counter()
     sol = solver.solve(problem)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
     np.save(args.out, sol.value <= 0)
-    return {"wall": wall, "first": first, "steps": sol.steps, "time": sol.time, "stop": sol.stop_reason,
+    return {"wall": wall, "cpu": cpu, "first": first, "steps": sol.steps, "time": sol.time, "stop": sol.stop_reason,
             "rss": _peak_rss_mb(), "tube": float((sol.value <= 0).mean()), "threads": sol.info["threads"]}
 
 
@@ -107,12 +112,12 @@ def work_hj(args) -> dict:
     t0 = time.perf_counter()
     hj.step(settings, dyn, grid, 0.0, target, -0.05, progress_bar=False).block_until_ready()
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    c0, t0 = _cpu_s(), time.perf_counter()
     value = hj.step(settings, dyn, grid, 0.0, target, -args.horizon, progress_bar=False).block_until_ready()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
     value = np.asarray(value)
     np.save(args.out, value <= 0)
-    return {"wall": wall, "first": first, "steps": cfl_steps(n, args.horizon), "time": args.horizon,
+    return {"wall": wall, "cpu": cpu, "first": first, "steps": cfl_steps(n, args.horizon), "time": args.horizon,
             "stop": "horizon", "rss": _peak_rss_mb(), "tube": float((value <= 0).mean()), "threads": None}
 
 
@@ -153,7 +158,7 @@ def main() -> None:
     print(f"TaxiNet-ideal BRT, {n}^3 = {n**3:,} nodes, horizon {args.horizon} s, float32, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
     head = f"{'solver':<17}{'accuracy':<9}{'stop':<15}{'wall s':>8}{'steps':>7}{'ms/step':>9}" \
-           f"{'first s':>9}{'peak MB':>9}{'tube %':>8}"
+           f"{'cpu s':>8}{'first s':>9}{'peak MB':>9}{'tube %':>8}"
     print(head)
     print("-" * len(head))
     rows = {}
@@ -168,7 +173,7 @@ def main() -> None:
                 name = "levelset" if worker == "levelset" else "hj_reachability"
                 stop = r["stop"] if r["stop"] == "horizon" else f"conv@{r['time']:.2f}s"
                 print(f"{name:<17}{acc:<9}{stop:<15}{r['wall']:>8.2f}{r['steps']:>7}"
-                      f"{1e3 * r['wall'] / max(r['steps'], 1):>9.2f}{r['first']:>9.2f}{r['rss']:>9.0f}"
+                      f"{1e3 * r['wall'] / max(r['steps'], 1):>9.2f}{r['cpu']:>8.2f}{r['first']:>9.2f}{r['rss']:>9.0f}"
                       f"{100 * r['tube']:>8.3f}", flush=True)
         print()
         for acc in args.accuracies.split(","):
@@ -180,7 +185,7 @@ def main() -> None:
                 h = rows[("hj", acc, None)]
                 agree = float((ls["mask"] == h["mask"]).mean())
                 print(f"{acc:<5} levelset {ls['wall']:.2f} s vs hj_reachability {h['wall']:.2f} s: "
-                      f"{h['wall'] / ls['wall']:.1f}x faster; peak RSS {ls['rss']:.0f} vs {h['rss']:.0f} MB; "
+                      f"{h['wall'] / ls['wall']:.1f}x faster (CPU time {h['cpu'] / ls['cpu']:.1f}x); peak RSS {ls['rss']:.0f} vs {h['rss']:.0f} MB; "
                       f"tubes agree on {100 * agree:.4f}% of cells ({int((ls['mask'] != h['mask']).sum())} differ)")
 
 

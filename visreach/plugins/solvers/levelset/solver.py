@@ -184,7 +184,8 @@ class LevelSetSolver(Solver):
         outs = sorted(set(float(t) for t in problem.output_times))
         snapshots: dict[float, np.ndarray] = {}
         if outs and outs[0] == 0.0:
-            snapshots[0.0] = V.copy()
+            snapshots[0.0] = V
+        del V, target, neg_obstacle  # the engine holds what it needs
         pending = [t for t in outs if t > 0.0]
         tau, steps, stop_reason, last_rate = 0.0, 0, "horizon", None
         converge = self.config.converge
