@@ -8,13 +8,15 @@ from visreach.core.engine import verify
 from visreach.core.loader import load_spec
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
+OTHER_GRID = ["system.states.px.points=13", "system.states.py.points=5", "system.states.theta.points=13"]
 COARSE = ["system.states.px.points=17", "system.states.py.points=5", "system.states.theta.points=17"]
 
-WEAK_SPEC = (SPECS / "taxinet-ideal.yaml").read_text().replace("name: taxinet-ideal", "name: taxinet-weak") + """
+WEAK_SPEC = (SPECS / "taxinet-ideal.yaml").read_text().replace(
+    "name: taxinet-ideal", "name: taxinet-weak").replace('"-0.74 * px - 0.44 * theta"', '"-0.3 * px - 0.2 * theta"') + """
 variants:
-  ideal: {}
-  weak: {policy: {config: {law: {phi: "-0.3 * px - 0.2 * theta"}}}}
+  ideal: {policy: {config: {law: {phi: "-0.74 * px - 0.44 * theta"}}}}
 """
+assert "-0.3 * px" in WEAK_SPEC
 
 
 def quiet(_msg):
@@ -23,7 +25,8 @@ def quiet(_msg):
 
 @pytest.fixture(scope="session")
 def weak_spec(tmp_path_factory) -> Path:
-    """taxinet-ideal with an `ideal` copy and a `weak` controller: vision-vs-ideal style differences."""
+    """taxinet-ideal with a weaker control law as its own system and the paper's law as `ideal`:
+    differences of the vision-vs-ideal kind without a renderer."""
     folder = tmp_path_factory.mktemp("spec")
     path = folder / "taxinet-weak.yaml"
     path.write_text(WEAK_SPEC)
@@ -42,6 +45,6 @@ def weak_run(weak_spec, tmp_path_factory):
 @pytest.fixture(scope="session")
 def ideal_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("ideal-run")
-    loaded = load_spec(SPECS / "taxinet-ideal.yaml", COARSE)
+    loaded = load_spec(SPECS / "taxinet-ideal.yaml", OTHER_GRID)
     results = verify(loaded, out, workers=1, log=quiet, report=False)
     return loaded, results, out

@@ -7,17 +7,11 @@ import numpy as np
 import pytest
 
 from visreach.core.cli import main
-from visreach.core.engine import verify
-from visreach.core.loader import load_spec
 
 from pathlib import Path
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
-COARSE = ["system.states.px.points=17", "system.states.py.points=5", "system.states.theta.points=17"]
-
-
-def quiet(_msg):
-    pass
+OTHER_GRID = ["system.states.px.points=13", "system.states.py.points=5", "system.states.theta.points=13"]
 
 IDEAL = str(SPECS / "taxinet-ideal.yaml")
 
@@ -37,7 +31,7 @@ def test_simulate_matches_tube_at_clear_states(ideal_run, tmp_path, capsys, star
     _, results, run = ideal_run
     out = tmp_path / "sim"
     code, text, err = run_cli(["simulate", IDEAL, "--from", start, "--out", str(out), "--run", str(run),
-                               "--horizon", "8", *sum((["--set", s] for s in COARSE), [])], capsys)
+                               "--horizon", "8", *sum((["--set", s] for s in OTHER_GRID), [])], capsys)
     assert code == 0, err
     record = json.loads((out / "record.json").read_text())
     assert record["failed"] is fails and record["in_tube"] is fails and record["tube_agrees"]
@@ -67,25 +61,23 @@ def test_simulate_json_and_user_errors(tmp_path, capsys):
 
 
 def test_compare_two_runs_with_resampling(ideal_run, weak_run, tmp_path, capsys):
-    _, _, ideal_dir = ideal_run
-    _, weak_results, weak_dir = weak_run
+    _, _, ideal_dir = ideal_run  # the paper's law on a 13 x 5 x 13 grid
+    _, weak_results, weak_dir = weak_run  # a weaker law (nominal) and the paper's (ideal) on 17 x 5 x 17
+    tubes = {r.variant.name: r.failing for r in weak_results}
     out = tmp_path / "cmp"
-    code, text, err = run_cli(["compare", str(ideal_dir), str(weak_dir), "--variant-b", "weak", "--out", str(out),
-                               "--slice", "px,theta@py=160"], capsys)
+    code, _, err = run_cli(["compare", str(weak_dir), str(weak_dir), "--variant-b", "ideal", "--out", str(out),
+                            "--slice", "px,theta@py=160"], capsys)
     assert code == 0, err
     result = json.loads((out / "compare.json").read_text())
-    ideal_tube = load_tube(ideal_dir, "nominal")
-    weak_tube = {r.variant.name: r.failing for r in weak_results}["weak"]
-    assert result["only_b"] == int((weak_tube & ~ideal_tube).sum()) > 0
-    assert result["only_a"] == int((ideal_tube & ~weak_tube).sum())
-    assert result["differences"]["only_b"]["modes"] and (out / "compare.html").exists()
+    assert not result["b"]["resampled_onto_a_grid"]
+    assert result["only_a"] == int((tubes["nominal"] & ~tubes["ideal"]).sum()) > 0
+    assert result["only_b"] == int((tubes["ideal"] & ~tubes["nominal"]).sum())
+    assert result["both"] + result["only_a"] + result["only_b"] + result["neither"] == tubes["nominal"].size
+    assert result["differences"]["only_a"]["modes"] and (out / "compare.html").exists()
     assert len(result["slices"]) == 1 and (out / result["slices"][0]["figure"]).exists()
-    # a run on another grid is resampled onto A's grid; the same controller mostly agrees
-    other = tmp_path / "other"
-    loaded = load_spec(SPECS / "taxinet-ideal.yaml", ["system.states.px.points=13", "system.states.py.points=5",
-                                                      "system.states.theta.points=13"])
-    verify(loaded, other, workers=1, log=quiet, report=False)
-    code, _, err = run_cli(["compare", str(ideal_dir), str(other), "--out", str(tmp_path / "cmp2")], capsys)
+    # another run on another grid: resampled onto A's grid; the same law mostly agrees
+    code, _, err = run_cli(["compare", str(weak_dir), str(ideal_dir), "--out", str(tmp_path / "cmp2"),
+                            "--slice", "px,theta@py=160", "--variant-a", "ideal"], capsys)
     assert code == 0, err
     r2 = json.loads((tmp_path / "cmp2" / "compare.json").read_text())
     assert r2["b"]["resampled_onto_a_grid"] and r2["jaccard"] > 0.7
@@ -106,7 +98,7 @@ def test_falsify_small_budget_and_report(weak_spec, weak_run, tmp_path, capsys):
     folder.mkdir()
     for name in ("results.h5", "summary.json"):
         shutil.copy(run / name, folder / name)
-    code, text, err = run_cli(["falsify", str(weak_spec), "--budget", "24", "--variant", "weak", "--seed", "3",
+    code, text, err = run_cli(["falsify", str(weak_spec), "--budget", "24", "--seed", "3",
                                "--out", str(folder), "--quiet"], capsys)
     assert code == 0, err
     result = json.loads((folder / "falsify.json").read_text())
@@ -115,10 +107,10 @@ def test_falsify_small_budget_and_report(weak_spec, weak_run, tmp_path, capsys):
     assert result["renders"] == sum(r["renders"] for r in result["records"]) > 0
     assert result["grid_cells"] == 17 * 5 * 17 and result["grid_estimate_seconds"] > 0
     keys = set(result["modes_found"])
-    assert "tube:weak" in keys and any(k.startswith("vision:weak M") for k in keys)
-    tube = {r.variant.name: r.failing for r in results}["weak"]
+    assert "tube:nominal" in keys and any(k.startswith("vision:nominal M") for k in keys)
+    tube = {r.variant.name: r.failing for r in results}["nominal"]
     grid = results[0].variant.grid
-    hit = result["modes_found"]["tube:weak"]
+    hit = result["modes_found"]["tube:nominal"]
     assert hit["rollouts_started_inside"] == sum(bool(tube[grid.nearest_index(r["x0"])]) for r in result["records"])
     report = json.loads((folder / "report.json").read_text())  # rebuilt with the comparison
     assert report["falsify"]["budget"] == 24 and "records" not in report["falsify"]

@@ -14,16 +14,15 @@ def test_report_files_and_json(weak_run):
     loaded, results, out = weak_run
     assert (out / "report.html").exists() and (out / "report.json").exists()
     report = json.loads((out / "report.json").read_text())
-    assert set(report["variants"]) == {"nominal", "ideal", "weak"}
+    assert set(report["variants"]) == {"nominal", "ideal"}
     for name, v in report["variants"].items():
         assert v["plugins"]["policy"]["name"] == "state-feedback" and v["plugins"]["policy"]["version"]
         assert v["solver"]["stop_reason"] in ("horizon", "converged") and 0 < v["tube_volume_fraction"] < 1
     sets = {s["key"]: s for s in report["failure_sets"]}
-    # nominal is the ideal controller itself: nothing vision-induced; weak fails on more states
-    assert sets["vision:nominal"]["cells"] == 0 and sets["vision:nominal"]["modes"] == []
-    weak = sets["vision:weak"]
+    assert set(sets) == {"vision:nominal"}  # no other non-ideal variant to differ from
+    weak = sets["vision:nominal"]
     tubes = {r.variant.name: r.failing for r in results}
-    expected = tubes["weak"] & ~tubes["ideal"]
+    expected = tubes["nominal"] & ~tubes["ideal"]
     assert weak["cells"] == int(expected.sum()) > 0
     assert 0 < sum(m["cells"] for m in weak["modes"]) <= weak["cells"]
     for m in weak["modes"]:
@@ -31,12 +30,11 @@ def test_report_files_and_json(weak_run):
         for state, (lo, hi) in m["bbox"].items():
             assert lo <= m["representative"][state] <= hi
         t = m["trajectories"]
-        assert set(t) == {"weak", "ideal"}
-        if m["depth_cells"] >= 2:  # well inside: the weak loop fails, the ideal one does not
-            assert t["weak"]["failed"] and not t["ideal"]["failed"]
+        assert set(t) == {"nominal", "ideal"}
+        if m["depth_cells"] > 1:  # inside, not on the boundary: the weak loop fails, the ideal one does not
+            assert t["nominal"]["failed"] and not t["ideal"]["failed"]
     assert len(report["slices"]) == 3 and all(s["figure"].endswith(".png") for s in report["slices"])
-    assert "diff:weak-nominal" in sets and "diff:nominal-weak" in sets
-    assert sets["diff:weak-nominal"]["cells"] == weak["cells"]  # nominal and ideal are the same controller
+    assert any(m["depth_cells"] > 1 for m in weak["modes"])
 
 
 def test_report_html_is_self_contained(weak_run):
@@ -49,7 +47,7 @@ def test_report_html_is_self_contained(weak_run):
         assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
     assert not re.search(r'(src|href)="(https?:|//|file:)', text)
     assert "<link" not in text
-    for heading in ("Summary", "Tube slices", "Vision-induced failures: weak", "Difference: weak fails"):
+    for heading in ("Summary", "Tube slices", "Vision-induced failures: nominal"):
         assert heading in text
     assert 'id="load-check"' in text
 
@@ -68,3 +66,23 @@ def test_results_h5_round_trip(weak_run):
         d = datas[r.variant.name]
         assert d.grid.axes == r.variant.grid.axes
         assert (d.tube == r.failing).all() and d.variant.name == r.variant.name
+
+
+def test_failure_sets_of_three_variants():
+    from visreach.core.report.analysis import failure_sets
+
+    grid = Grid((Axis("px", 0, 9, 10, unit="m"), Axis("theta", 0, 9, 10, unit="deg")))
+    z = np.zeros((10, 10))
+    tubes = {"nominal": np.zeros((10, 10), bool), "ideal": np.zeros((10, 10), bool), "night": np.zeros((10, 10), bool)}
+    tubes["ideal"][:2] = True
+    tubes["nominal"][:4] = True
+    tubes["night"][:2] = True
+    tubes["night"][:, 8:] = True
+    datas = {n: VariantData(n, grid, grid, t, z, z, "brt", 1.0) for n, t in tubes.items()}
+    sets, notes = failure_sets(datas)
+    got = {s.key: int(s.mask.sum()) for s in sets}
+    assert got == {"vision:nominal": 20, "vision:night": 16, "diff:nominal-night": 16, "diff:night-nominal": 12}
+    assert not notes
+    del datas["ideal"]
+    sets, notes = failure_sets(datas)
+    assert {s.key for s in sets} == {"diff:nominal-night", "diff:night-nominal"} and "ideal" in notes[0]
