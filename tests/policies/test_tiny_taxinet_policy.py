@@ -108,6 +108,10 @@ def test_config_validation():
         TinyTaxiNetPolicy.Config(weights="a.pt", batch_size=0)
     with pytest.raises(ValidationError):
         TinyTaxiNetPolicy.Config()
+    for bad in [(10, 0, 5, 20), (0, 0, 10, 0), (-1, 0, 10, 10), (0, 0, 10)]:
+        with pytest.raises(ValidationError):
+            TinyTaxiNetPolicy.Config(weights="a.pt", crop=bad)
+    assert TinyTaxiNetPolicy.Config(weights="a.pt", crop=[0, 20, 256, 128]).crop == (0, 20, 256, 128)
 
 
 # -- bad weights files: a UserError naming the file and the problem, never a torch traceback --------

@@ -20,7 +20,7 @@ from typing import Callable, ClassVar, Literal, Mapping
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from visreach.core.contracts import Action, Policy, System
 from visreach.core.errors import UserError
@@ -296,6 +296,18 @@ class _Base(BaseModel):
     threads: int | None = Field(
         None, gt=0, description="torch intra-op threads in this process (torch.set_num_threads); default: leave as is"
     )
+
+    @field_validator("crop")
+    @classmethod
+    def _crop_box(cls, crop):
+        if crop is not None:
+            left, top, right, bottom = crop
+            if min(crop) < 0 or right <= left or bottom <= top:
+                raise ValueError(
+                    f"a crop box is (left, top, right, bottom) in pixels with 0 <= left < right and "
+                    f"0 <= top < bottom, got {list(crop)}"
+                )
+        return crop
 
 
 class EstimatorPolicy(Policy):
