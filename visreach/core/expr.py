@@ -111,7 +111,6 @@ class ExpressionError(UserError):
 class _Translator:
     text: str
     symbols: Mapping[str, object]
-    condition: bool
 
     def fail(self, problem: str) -> ExpressionError:
         return ExpressionError(self.text, problem)
@@ -258,18 +257,18 @@ def _parse(text: object) -> ast.AST:
 
 def compile_expression(text: object, symbols: Mapping[str, object]):
     """A number-valued expression as a CasADi graph over `symbols` (name -> SX or float)."""
-    node = _parse(text)
-    try:
-        return _as_sx(_Translator(str(text), symbols, condition=False).number(node))
-    except RecursionError:
-        raise ExpressionError(str(text), "the expression is nested too deeply") from None
+    return _compile(text, symbols, _Translator.number)
 
 
 def compile_condition(text: object, symbols: Mapping[str, object]):
     """A condition as a CasADi level function: <= 0 where it holds."""
+    return _compile(text, symbols, _Translator.level)
+
+
+def _compile(text: object, symbols: Mapping[str, object], reading: Callable):
     node = _parse(text)
     try:
-        return _as_sx(_Translator(str(text), symbols, condition=True).level(node))
+        return _as_sx(reading(_Translator(str(text), symbols), node))
     except RecursionError:
         raise ExpressionError(str(text), "the expression is nested too deeply") from None
 
