@@ -81,6 +81,11 @@ class Action:
 class Policy(Plugin):
     diagnostics: ClassVar[tuple[str, ...]] = ()
 
+    @classmethod
+    def diagnostics_for(cls, config: BaseModel) -> tuple[str, ...]:
+        """Names of the diagnostics `act` returns with this config; default: the class's `diagnostics`."""
+        return tuple(cls.diagnostics)
+
     def encode(self, observations: np.ndarray) -> np.ndarray:
         """observations [B, ...] -> features [B, ...], computed once per rendered image; default: as is.
 

@@ -90,7 +90,7 @@ def sample_field(variant: Variant, out: Path, executor: "Executor | int", report
     # The batch layout is part of the key: it fixes how the store file is cut.
     material = dict(field_material(variant), layout=(plan.poses_per_batch, plan.n_batches))
     key, material = field_key(material, variant.system.spec_dir)
-    diagnostics = tuple(variant.policy.registration.cls.diagnostics)
+    diagnostics = variant.policy.registration.cls.diagnostics_for(variant.policy.config)
     store = FieldStore.open(out / "fields", key, material, plan.n_batches, (plan.n_poses, plan.per_pose),
                             variant.grid.ndim, len(variant.system.controls), diagnostics)
     done = store.done()
