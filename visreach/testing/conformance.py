@@ -424,7 +424,10 @@ class _Run:
 
     def call(self, plugin, inputs, check: str) -> dict:
         try:
-            return run_plugin(self.kind, plugin, inputs)
+            if self.kind == "solvers":
+                return run_plugin(self.kind, plugin, inputs)
+            with _one_torch_thread():
+                return run_plugin(self.kind, plugin, inputs)
         except ConformanceError:
             raise
         except _ContractError as exc:
@@ -581,6 +584,22 @@ class _Run:
         self.ok("close")
 
 
+class _one_torch_thread:
+    """Run as the engine's sampling does: torch (when imported) on one thread."""
+
+    def __enter__(self):
+        import sys
+
+        self.torch = sys.modules.get("torch")
+        self.before = self.torch.get_num_threads() if self.torch else None
+        if self.torch:
+            self.torch.set_num_threads(1)
+
+    def __exit__(self, *exc):
+        if self.torch and self.before:
+            self.torch.set_num_threads(self.before)
+
+
 class _ContractError(Exception):
     """An output of the wrong type or shape, found while running the plugin."""
 
@@ -659,9 +678,15 @@ def _array(value: Any, what: str) -> np.ndarray:
 
 
 def _spawned(kind: str, cls: type, config: BaseModel, system: System, inputs: dict) -> tuple[dict, str]:
-    """In a fresh worker process: build the plugin, run it once, close it twice.
+    """In a fresh worker process, set up as the engine's sampling workers are (one OpenMP and torch
+    thread; solvers keep their threads, as they run in the main process): build the plugin, run it
+    once, close it twice. Returns the outputs and what went wrong closing it ('' when nothing did)."""
+    import sys
 
-    Returns the outputs and what went wrong closing it ('' when nothing did)."""
+    if kind != "solvers":
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        if "torch" in sys.modules:
+            sys.modules["torch"].set_num_threads(1)
     plugin = cls(config, system)
     try:
         out = run_plugin(kind, plugin, inputs)
