@@ -78,6 +78,14 @@ def test_registers_through_the_hook():
     assert RunwaySensor.Config is RunwaySensorConfig
 
 
+def test_is_a_builtin_of_the_registry():
+    from visreach.core.registry import build_registry
+
+    reg = build_registry(entry_points=False).get("sensors", "sapien-runway")
+    assert reg.cls is RunwaySensor
+    assert "scene" in reg.version and "sapien" in reg.version  # scene changes invalidate stored fields
+
+
 def test_defaults():
     c = RunwaySensorConfig()
     assert c.time_of_day == 9.0 and c.heading_unit == "deg"

@@ -1,17 +1,19 @@
 """The procedural SAPIEN runway scene and the wing camera that moves through it.
 
-World frame: X = downtrack (+py), Y = left of the centreline (Y = -px), Z = up; the runway surface is
-the plane Z = 0 and its centreline is the X axis. The aircraft at state (px, py, theta) stands at
-(py, -px, 0) with yaw -theta about Z (theta > 0: nose to the right, towards +px). The camera is a
-child of the aircraft: `lateral_offset` to its right, `forward_offset` ahead, `mount_height` up,
-pitched by `pitch_deg` (negative = down) and yawed by `yaw_deg` (positive = right).
+Coordinates are those of `geometry.py`: world X = downtrack (+py), Y = left (-px), Z = up; the runway
+surface is the plane Z = 0 and its centreline the X axis. The camera is a child of an "aircraft"
+entity; `render` only moves that entity (and the taxi light on it), everything else is fixed at
+construction, so one scene serves every state.
 
-What is in the scene: a textured asphalt strip (runway plus shoulders), dashed white centreline,
-solid white edge lines centred at px = +-width/2, the configured extra markings (a yellow taxiway
-lead-in line by default), edge-light fixtures just outside the edge lines (emissive when dark), four
-textured grass quads around the asphalt (they do not overlap it, so there is no depth fighting) and a
-sky that is composited where nothing was hit, as a gradient over ray elevation. Everything is fixed
-at construction; `render` only moves the aircraft.
+What is in the scene: a textured asphalt strip (runway plus shoulders) from `runway.start_py` to
+`runway.end_py`; a dashed white centreline; solid white edge lines centred at px = +-width/2; the
+configured extra markings (by default a yellow taxiway lead-in line peeling off to the right);
+edge-light fixtures just outside the edge lines, emissive when dark; four textured grass quads around
+the asphalt (they do not overlap it, so there is no depth fighting); a sun (directional light) and
+ambient light from `lighting.py`; at night a taxi light (spot light) on the aircraft's nose; and a sky
+composited where no surface was hit, as a gradient over each pixel's ray elevation. Painted lines and
+edge lights are merged into one mesh per material (few draw calls). The "minimal" SAPIEN shader
+(forward shading, no shadows) renders it about twice as fast as "default" on lavapipe.
 """
 
 from __future__ import annotations
@@ -27,12 +29,12 @@ from . import geometry, textures
 from .config import RunwaySensorConfig
 from .lighting import Lighting, lighting_for
 
-SHADER_NAME = "minimal"  # forward shading; about 2x faster than "default" on lavapipe and looks the same here
+SHADER_NAME = "minimal"
 SHADER = str(Path(sapien.__file__).parent / "vulkan_shader" / SHADER_NAME)
 GRASS_EXTENT = 4000.0  # metres of grass around the runway in every direction
 ASPHALT_TILE = 4.0  # metres covered by one asphalt texture tile
 GRASS_TILE = 8.0
-MARK_Z = 0.03  # painted lines are boxes whose tops sit this high above the asphalt
+MARK_Z = 0.03  # painted lines are drawn this high above the asphalt
 WHITE = (0.8, 0.8, 0.78)
 TAXI_LIGHT_POSE = (3.0, 0.0, 1.6)  # on the aircraft: ahead, left, up (m)
 

@@ -3,13 +3,27 @@
 from __future__ import annotations
 
 import math
+from importlib import metadata
 
 import numpy as np
 
+from visreach import __version__
 from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
 
 from .config import RunwaySensorConfig
+
+# Bump when the scene, its lighting or the image pipeline changes what a state renders to: the
+# version is part of what keys a stored field, so stale fields are not reused.
+SCENE_VERSION = 1
+
+
+def _sapien_version() -> str:
+    try:
+        return metadata.version("sapien")
+    except metadata.PackageNotFoundError:  # pragma: no cover
+        return "?"
+
 
 VULKAN_HELP = (
     "the sapien-runway sensor needs a Vulkan device to render with SAPIEN, and none was found ({why}). "
@@ -47,6 +61,7 @@ class RunwaySensor(Sensor):
 
     name = "sapien-runway"
     Config = RunwaySensorConfig
+    version = f"{__version__}+scene{SCENE_VERSION}.sapien{_sapien_version()}"
 
     def __init__(self, config: RunwaySensorConfig, system: System):
         super().__init__(config, system)
