@@ -88,8 +88,9 @@ def failure_sets(datas: dict[str, VariantData]) -> tuple[list[FailureSet], list[
 def find_modes(fs: FailureSet, min_cells: int | None = None) -> None:
     if min_cells is None:
         min_cells = max(2, int(0.002 * fs.mask.size)) if fs.mask.sum() > 50 else 1
-    all_modes, _ = connected_modes(fs.mask, fs.grid, min_cells=1)
-    fs.regions_total = len(all_modes)
+    from .modes import label_periodic
+
+    fs.regions_total = label_periodic(fs.mask, fs.grid.periodic, fs.grid.ndim)[1]
     fs.modes, fs.labels = connected_modes(fs.mask, fs.grid, min_cells=min_cells, max_modes=MAX_MODES)
     if fs.regions_total > len(fs.modes):
         small = fs.cells - sum(m.cells for m in fs.modes)

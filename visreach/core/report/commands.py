@@ -112,6 +112,7 @@ def simulate(spec, start, variant, out, as_json, horizon, dt, masks, blends, run
     record = {"spec": loaded.name, "variant": v.name, "from": state, "horizon": horizon or v.spec.analysis.horizon,
               "dt": dt, "failed": traj.failed, "failure_time_s": traj.failure_time, "end_state": traj.end,
               "perturbations": perturb.describe() if perturb else [], "renders": traj.renders,
+              "blend_renders": perturb.renders if perturb else 0,
               "wall_s": round(wall, 3), "trajectory": traj_file, "frames": [], "strip": None}
     if run_data is not None:
         idx = run_data.grid.nearest_index(state)

@@ -48,6 +48,7 @@ def falsify(loaded, variant_name: str, budget: int, seed: int = 0, dt: float = D
 
     loop, counter = open_loop(variant)
     records = []
+    rendered = 0
     t_all = time.perf_counter()
     from ..progress import Reporter
 
@@ -60,11 +61,15 @@ def falsify(loaded, variant_name: str, budget: int, seed: int = 0, dt: float = D
                 t0 = time.perf_counter()
                 ro = loop.rollout(chunk, horizon, dt, keep_observations=False, hold=True)
                 wall = time.perf_counter() - t0
-                per = (counter.renders - before) / len(chunk)
+                steps = len(ro.times) - 1
                 for b in range(len(chunk)):
                     ft = float(ro.failure_time[b]) if np.isfinite(ro.failure_time[b]) else None
+                    # what a rollout on its own needs: one frame per step until it fails or ends
+                    own = steps if ft is None else int(np.searchsorted(ro.times, ft - 1e-9))
                     records.append({"x0": {n: float(v) for n, v in zip(grid.names, chunk[b])}, "failed": bool(ro.failed[b]),
-                                    "failure_time_s": ft, "renders": int(round(per)), "wall_s": wall / len(chunk)})
+                                    "failure_time_s": ft, "renders": max(own, 1 if steps else 0),
+                                    "wall_s": wall / len(chunk)})
+                rendered += counter.renders - before
                 advance(len(chunk))
     finally:
         loop.close()
@@ -75,12 +80,14 @@ def falsify(loaded, variant_name: str, budget: int, seed: int = 0, dt: float = D
     out = {
         "variant": variant_name, "budget": budget, "seed": seed, "dt": dt, "horizon": horizon,
         "failures": int(n_fail), "failure_rate": n_fail / max(len(records), 1), "renders": renders,
+        "renders_done": int(rendered),  # batched rollouts keep rendering after they end; `renders` does not count that
         "seconds_total": total_wall, "seconds_per_trajectory": per_traj,
         "renders_per_trajectory": renders / max(len(records), 1),
         "grid_cells": int(grid.size), "grid_estimate_seconds": per_traj * grid.size,
         "grid_estimate_text": human_time(per_traj * grid.size),
         "grid_estimate_renders": int(round(renders / max(len(records), 1) * grid.size)),
         "run": str(run) if run is not None else None, "modes_found": {}, "records": records,
+        "verify_seconds": _verify_seconds(run, variant_name) if run is not None else None,
     }
     # which mode each start state lies in (nearest grid node), and when a failing rollout first hit it
     idx = [grid.nearest_index(r["x0"]) for r in records]
@@ -104,6 +111,15 @@ def falsify(loaded, variant_name: str, budget: int, seed: int = 0, dt: float = D
     log(f"falsify: {n_fail} of {len(records)} rollouts failed; {renders} renders; {per_traj:.3g} s per trajectory; "
         f"covering the {grid.size:,}-state grid would take about {out['grid_estimate_text']}")
     return out
+
+
+def _verify_seconds(run: Path, variant: str) -> float | None:
+    """Sampling + solve time of the verify run for this variant (its summary.json)."""
+    try:
+        info = json.loads((Path(run) / "summary.json").read_text())["variants"][variant]["timings_s"]
+        return float(sum(info.values()))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def write_falsify(result: dict, out: Path) -> Path:

@@ -128,17 +128,24 @@ def connected_modes(mask: np.ndarray, grid: Grid, min_cells: int = 1, max_modes:
         order = order[:max_modes]
     out_labels = np.zeros_like(labels)
     modes = []
+    boxes = ndimage.find_objects(labels)
     for new_id, lab in enumerate(order, start=1):
-        region = labels == lab
-        out_labels[region] = new_id
-        dist = interior_distance(region, grid.periodic)
-        idx = np.argwhere(region)
-        rep = _most_interior(idx, dist[region], region.shape, grid.periodic)
-        cells = int(region.sum())
+        # work inside the region's bounding box (one cell of margin; whole axis where it is periodic)
+        box = tuple(slice(None) if per else slice(max(0, b.start - 1), min(n_, b.stop + 1))
+                    for b, per, n_ in zip(boxes[lab - 1], grid.periodic, mask.shape))
+        offset = np.array([b.start or 0 for b in box])
+        sub = labels[box] == lab
+        out_labels[box][sub] = new_id
+        dist = interior_distance(sub, grid.periodic)
+        idx = np.argwhere(sub)
+        rep = tuple(int(i) for i in np.array(_most_interior(idx, dist[sub], sub.shape, grid.periodic)) + offset)
+        idx = idx + offset
+        region_size = mask.size
+        cells = int(sub.sum())
         modes.append(Mode(
-            id=new_id, cells=cells, fraction=cells / region.size, share=cells / max(total, 1),
+            id=new_id, cells=cells, fraction=cells / region_size, share=cells / max(total, 1),
             bbox=_bbox(grid, idx), representative={a.name: float(a.nodes[i]) for a, i in zip(grid.axes, rep)},
-            rep_index=tuple(int(i) for i in rep), depth=float(dist[rep]),
+            rep_index=rep, depth=float(dist[tuple(np.array(rep) - offset)]),
         ))
     return modes, out_labels
 

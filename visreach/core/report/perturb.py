@@ -121,6 +121,7 @@ class Perturbation:
     def __init__(self, masks: list[Mask], blends: list[Blend], loaded, variant):
         self.masks, self.blends = masks, blends
         self.others = {}
+        self.renders = 0  # images rendered by the other variants' sensors for --blend
         for b in blends:
             if b.variant not in self.others:
                 other = loaded.variants[b.variant]
@@ -138,6 +139,7 @@ class Perturbation:
                 m.apply(img)
         for b in self.blends:
             other = np.asarray(self.others[b.variant].observe(states))
+            self.renders += len(other)
             if other.shape != obs.shape:
                 raise UserError(f"--blend: the {b.variant} images are {other.shape[1:]}, not {obs.shape[1:]}")
             ys, xs = b.rect.clip(obs.shape[1], obs.shape[2])

@@ -334,10 +334,17 @@ def falsify_curve(records: list[dict], found: dict, title: str):
     renders = np.cumsum([r["renders"] for r in records])
     fails = np.cumsum([1 if r["failed"] else 0 for r in records])
     ax.step(renders, fails, where="post", color="#0072B2", lw=2, label="failing rollouts found")
-    for k, (mode, hit) in enumerate(found.items()):
+    at: dict[int, list[str]] = {}
+    for mode, hit in found.items():
         if hit.get("found_after_renders") is not None:
-            ax.axvline(hit["found_after_renders"], color=COLOURS[(k + 1) % len(COLOURS)], ls="--", lw=1.3,
-                       label=f"{mode} first hit")
+            at.setdefault(int(hit["found_after_renders"]), []).append(mode)
+    styles = ["--", ":", "-.", (0, (5, 1, 1, 1))]
+    for k, (x, modes) in enumerate(sorted(at.items())):
+        ax.axvline(x, color=COLOURS[(k + 1) % len(COLOURS)], ls=styles[k % len(styles)], lw=1.6,
+                   label="first hit: " + ", ".join(modes))
+    missed = [m for m, h in found.items() if h.get("found_after_renders") is None]
+    if missed:
+        ax.plot([], [], ls="", label="not found: " + ", ".join(missed))
     ax.set_xlabel("renders spent")
     ax.set_ylabel("failing rollouts")
     ax.set_title(title, fontsize=10)

@@ -147,6 +147,7 @@ def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=prin
                 if not trajs:
                     continue
                 lines = []
+                trajs = dict(sorted(trajs.items(), key=lambda kv: kv[0] != fs.actual))
                 for v, t in trajs.items():
                     lines.append((v, t, styles[v]["colour"], "-" if v == fs.actual else "--"))
                 tname = f"traj_{tag}_M{m.id}"
@@ -252,7 +253,10 @@ def render_html(report: dict, datas: dict, figures: dict, sets) -> str:
     body = []
     for s in report["slices"]:
         name = s["figure"].split("/")[-1][:-4]
-        at = H.state_text(s["at"], grid) if s["at"] else "all states"
+        drawn = plots._nodes_at(grid, s["axes"], s["at"])
+        at = H.state_text(s["at"], grid) if s["at"] else "the middle of the other states"
+        if drawn and drawn != s["at"]:
+            at += f" (nearest grid node: {H.state_text(drawn, grid)})"
         body.append(H.img(figures[name], f"tube slice {name}",
                           f"Failing states on the {s['axes'][0]}-{s['axes'][1]} plane at {at}. Grey fill: ideal "
                           "tube (when present); coloured hatch and outline: each other variant; light grey: the "
@@ -267,7 +271,7 @@ def render_html(report: dict, datas: dict, figures: dict, sets) -> str:
                                   f"the {e['variant']} tube boundary."))
     if not report["error_maps"]:
         body.append('<p class="note">No estimation-error maps: no policy reports a diagnostic that estimates a '
-                    'state (name a diagnostic like the state, or declare <code>estimates = {"diag": "state"}</code> '
+                    'state (name a diagnostic like the state, or declare <code>state_estimates = {"diagnostic": "state"}</code> '
                     'on the policy class).</p>')
     sections.append(("slices", "Tube slices and estimation error", "".join(body)))
 
@@ -327,7 +331,7 @@ def _set_html(fs, j: dict, figures: dict, grid) -> str:
     rows = []
     for m in j["modes"]:
         outcomes = []
-        for v, t in m["trajectories"].items():
+        for v, t in sorted(m["trajectories"].items(), key=lambda kv: kv[0] != j["in_tube_of"]):
             cls = "bad" if t["failed"] else "ok"
             txt = f"fails at t={t['failure_time_s']:.1f} s" if t["failed"] else "safe"
             outcomes.append(f'{H.esc(v)}: <span class="{cls}">{txt}</span>')
@@ -353,7 +357,7 @@ def _set_html(fs, j: dict, figures: dict, grid) -> str:
         parts.append(H.img(figures[m["trajectory_figure"].split("/")[-1][:-4]], f"trajectory M{m['id']}",
                            f"Solid: {j['in_tube_of']} (real sensor and policy); dashed: {j['not_in_tube_of']}; "
                            "control held for 0.1 s per camera frame."))
-        for v, t in m["trajectories"].items():
+        for v, t in sorted(m["trajectories"].items(), key=lambda kv: kv[0] != j["in_tube_of"]):
             if "frames_figure" in t:
                 parts.append(H.img(figures[t["frames_figure"].split("/")[-1][:-4]], f"camera images {v} M{m['id']}",
                                    f"What the {v} camera saw along this trajectory."))
@@ -386,7 +390,9 @@ def _falsify_html(fj: dict, figures: dict) -> str:
              f"seed {fj['seed']}): <b>{fj['failures']}</b> failed; {fj['renders']} renders, "
              f"{fj['seconds_per_trajectory']:.3g} s per trajectory. Simulating from every one of the "
              f"{fj['grid_cells']:,} grid states would take about <b>{H.esc(fj['grid_estimate_text'])}</b> "
-             f"({fj['grid_estimate_renders']:,} renders).</p>"]
+             f"({fj['grid_estimate_renders']:,} renders)"
+             + (f"; the verify run took {fj['verify_seconds']:.0f} s for this variant (sampling and solve)"
+                if fj.get("verify_seconds") else "") + ".</p>"]
     found = fj.get("modes_found") or {}
     if found:
         rows = []
