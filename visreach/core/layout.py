@@ -503,6 +503,20 @@ class Layout:
             out[start:start + chunk] = d
         return out[inverse]
 
+    def conditions(self, inflate: float = 0.0, x: str = "x", y: str = "y") -> list[str]:
+        """The obstacle set as spec conditions, one per footprint plus one for outside `bounds`: their
+        union's level function (the minimum) is `signed_distance - inflate` wherever that is positive
+        (outside the obstacles). For specs whose obstacles cannot name a layout."""
+        out = []
+        for r in self.footprints:
+            c, s = math.cos(r.yaw), math.sin(r.yaw)
+            u = f"abs({c!r} * ({x} - {r.cx!r}) + {s!r} * ({y} - {r.cy!r})) - {r.hx!r}"
+            w = f"abs({-s!r} * ({x} - {r.cx!r}) + {c!r} * ({y} - {r.cy!r})) - {r.hy!r}"
+            out.append(f"hypot(max({u}, 0), max({w}, 0)) + min(max({u}, {w}), 0) <= {float(inflate)!r}")
+        x0, y0, x1, y1 = self.bounds
+        out.append(f"min(min({x} - {x0!r}, {x1!r} - {x}), min({y} - {y0!r}, {y1!r} - {y})) <= {float(inflate)!r}")
+        return out
+
     def occupancy(self, resolution: float, inflate: float = 0.0) -> tuple[np.ndarray, tuple[float, float]]:
         """Boolean grid [ny, nx] over `bounds`, True where signed_distance(cell centre) <= inflate.
 

@@ -28,14 +28,15 @@ from .config import IndoorSensorConfig
 
 SHADER = str(Path(sapien.__file__).parent / "vulkan_shader" / "minimal")  # forward shading, fast on lavapipe
 
-# unit-cube faces: outward normal, and the four corners counter-clockwise seen from outside
+# unit-cube faces: outward normal, and the four corners counter-clockwise seen from outside (the
+# renderer culls faces wound the other way: a wrongly wound face is invisible from outside)
 _FACES = (
     ((0, 0, 1), ((-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1))),
     ((0, 0, -1), ((-1, -1, -1), (-1, 1, -1), (1, 1, -1), (1, -1, -1))),
     ((1, 0, 0), ((1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1))),
     ((-1, 0, 0), ((-1, -1, -1), (-1, -1, 1), (-1, 1, 1), (-1, 1, -1))),
-    ((0, 1, 0), ((-1, 1, -1), (1, 1, -1), (1, 1, 1), (-1, 1, 1))),
-    ((0, -1, 0), ((-1, -1, -1), (-1, -1, 1), (1, -1, 1), (1, -1, -1))),
+    ((0, 1, 0), ((-1, 1, -1), (-1, 1, 1), (1, 1, 1), (1, 1, -1))),
+    ((0, -1, 0), ((-1, -1, -1), (1, -1, -1), (1, -1, 1), (-1, -1, 1))),
 )
 
 

@@ -1,0 +1,58 @@
+# yaml-language-server: $schema=../docs/visreach.schema.json
+visreach: 1
+name: waypoint-nav
+description: >
+  The paper's second case study. A wheeled robot (5-D unicycle with acceleration inputs) drives
+  through an office towards a goal, steered by a CNN that predicts a waypoint from its camera image,
+  the goal in its own frame, v and omega, and a third-order spline planner whose first-step
+  accelerations are the control. The tube (BRAT) holds the states from which the robot reaches the
+  goal disc (0.3 m) without touching an obstacle inflated by its radius (0.18 m); the report's
+  failures are the other states. The office is built from layouts/office.yaml, which makes both the
+  camera's scene and the obstacle set; the region is the held-out office the network never saw in
+  training (see docs/indoor-navigation.md).
+
+system:
+  states:
+    x:     {range: [6.0, 16.0], points: 51, unit: m, label: x position}
+    y:     {range: [4.5, 14.5], points: 51, unit: m, label: y position}
+    theta: {range: [-3.141592653589793, 3.141592653589793], points: 11, periodic: true, unit: rad, label: heading}
+    v:     {range: [0.0, 0.6], points: 11, unit: m/s, label: speed}
+    omega: {range: [-1.1, 1.1], points: 11, unit: rad/s, label: turn rate}
+  controls:
+    a:     {unit: m/s^2, label: linear acceleration}
+    alpha: {unit: rad/s^2, label: angular acceleration}
+  dynamics:
+    x:     v * cos(theta)
+    y:     v * sin(theta)
+    theta: omega
+    v:     a
+    omega: alpha
+
+sensor:
+  type: sapien-indoor
+  depends_on: [x, y, theta]        # 51 x 51 x 11 renders, not 3.1 million
+  config:
+    layout: layouts/office.yaml
+    camera: {width: 64, height: 64, fov_deg: 90, mount_height: 0.8, tilt_deg: 45}
+
+policy:
+  type: waypoint-nav
+  config:
+    weights: models/waypoint_nav.pt
+    goal: [11.0, 9.5]
+    limits: {v_max: 0.6, omega_max: 1.1, t_min: 1.5, t_max: 6.0, control_dt: 0.1, a_max: 1.0, alpha_max: 2.0}
+
+goal: (x - 11.0)**2 + (y - 9.5)**2 <= 0.3**2
+obstacles: {layout: layouts/office.yaml, states: [x, y], inflate: 0.18}
+
+analysis:
+  type: brat
+  horizon: 25.0       # the farthest corners are about 12 m of path from the goal at <= 0.6 m/s
+  solver: {type: levelset, config: {accuracy: low}}
+
+report:
+  slices:
+    - {axes: [x, y], at: {theta: 0.0, v: 0.3, omega: 0.0}}
+    - {axes: [x, y], at: {theta: 1.5707963267948966, v: 0.3, omega: 0.0}}
+    - {axes: [x, y], at: {theta: -3.141592653589793, v: 0.3, omega: 0.0}}
+    - {axes: [x, y], at: {theta: -1.5707963267948966, v: 0.3, omega: 0.0}}
