@@ -117,3 +117,25 @@ def test_falsify_small_budget_and_report(weak_spec, weak_run, tmp_path, capsys):
     assert "Random forward simulation" in (folder / "report.html").read_text()
     code, _, err = run_cli(["falsify", str(weak_spec), "--budget", "2", "--run", str(tmp_path / "nothing")], capsys)
     assert code == 1 and "no results.h5" in err
+
+
+@pytest.mark.slow
+def test_simulate_with_camera_mask_and_blend(tmp_path, capsys):
+    """The TaxiNet camera and network, every image perturbed: a masked rectangle, a blended one."""
+    pytest.importorskip("sapien")
+    out = tmp_path / "cam"
+    code, text, err = run_cli(["simulate", str(SPECS / "taxinet.yaml"), "--from", "px=3,py=110,theta=-10",
+                               "--horizon", "0.3", "--out", str(out), "--mask", "0,64,64,128:#ff0000",
+                               "--blend", "192,0,256,64:night"], capsys)
+    if code == 1 and ("Vulkan" in err or "rendering device" in err):
+        pytest.skip(f"no Vulkan device for the renderer: {err.strip()[:200]}")
+    assert code == 0, err
+    record = json.loads((out / "record.json").read_text())
+    assert record["perturbations"] == ["mask 0,64,64,128:#ff0000", "blend 192,0,256,64:night"]
+    assert len(record["frames"]) == 3 and record["renders"] == 3 and record["blend_renders"] == 3
+    import matplotlib.image as mpimg
+
+    frame = (mpimg.imread(out / record["frames"][0])[..., :3] * 255).round().astype(int)
+    assert (frame[64:128, 0:64] == [255, 0, 0]).all()  # the mask, in the saved frame the policy saw
+    assert frame[0:64, 192:256].mean() < frame[0:64, 64:128].mean()  # night sky blended in, darker
+    assert (out / "strip.png").exists()

@@ -86,3 +86,30 @@ def test_failure_sets_of_three_variants():
     del datas["ideal"]
     sets, notes = failure_sets(datas)
     assert {s.key for s in sets} == {"diff:nominal-night", "diff:night-nominal"} and "ideal" in notes[0]
+
+
+def test_error_maps_measure_estimate_minus_truth():
+    from visreach.core.report.plots import error_maps
+
+    grid = Grid((Axis("px", -2, 2, 5, unit="m"), Axis("py", 0, 4, 5, unit="m"), Axis("theta", -4, 4, 9, unit="deg")))
+    px, py, th = np.meshgrid(*grid.coordinates, indexing="ij")
+    diags = {"cte": px + 0.5, "he": th - 2 * (px > 0)}  # cte off by 0.5 m everywhere; he off by 2 deg right of 0
+
+    class Policy:
+        state_estimates = {"cte": "px", "he": "theta"}
+
+    class Choice:
+        class registration:
+            cls = Policy
+        config = None
+
+    class FakeVariant:
+        policy = Choice
+
+    d = VariantData("v", grid, grid, px > 1.5, px, px, "brt", 1.0, diagnostics=diags, variant=FakeVariant)
+    est = estimate_map(d)
+    assert est == {"cte": "px", "he": "theta"}
+    png, stats = error_maps(d, est, ("px", "theta"), {"py": 2.0}, "test")
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert np.isclose(stats["cte"]["mean_abs_error"], 0.5) and np.isclose(stats["cte"]["max_abs_error"], 0.5)
+    assert np.isclose(stats["he"]["mean_abs_error"], 2 * 2 / 5) and np.isclose(stats["he"]["max_abs_error"], 2)
