@@ -221,3 +221,31 @@ class NoSnapshotSolver(TargetSolver):
     def solve(self, problem, progress=None):
         s = super().solve(problem, progress)
         return Solution(s.value, s.time, s.steps, s.stop_reason, {})
+
+
+class NamedConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    names: list[str] = Field(["a", "b"], description="diagnostic names")
+
+
+class ConfigDiagnosticsPolicy(GoodPolicy):
+    """Its diagnostics come from its config, declared through diagnostics_for."""
+
+    name = "kit-config-diagnostics"
+    Config = NamedConfig
+    diagnostics = ()
+
+    @classmethod
+    def diagnostics_for(cls, config):
+        return tuple(config.names)
+
+    def act(self, features, states):
+        return Action(-features[:, :1], {n: features[:, 0].copy() for n in self.config.names})
+
+
+class RepeatedDiagnosticsPolicy(ConfigDiagnosticsPolicy):
+    name = "kit-repeated-diagnostics"
+
+    @classmethod
+    def diagnostics_for(cls, config):
+        return ("a", "a")

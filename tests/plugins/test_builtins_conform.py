@@ -113,9 +113,6 @@ def test_tiny_taxinet(runway):
                                                             "law": {"phi": "cte"}}])
 
 
-@pytest.mark.xfail(reason="torch-estimator declares diagnostics = () on the class but returns its estimates as "
-                          "diagnostics; the engine sizes the field store from the class attribute, so a run "
-                          "fails writing them (visreach/core/store.py)", strict=False)
 def test_torch_estimator(tmp_path):
     import torch
 
@@ -125,4 +122,6 @@ def test_torch_estimator(tmp_path):
     torch.jit.save(net, tmp_path / "net.pt")
     system = make_system(states=TAXI.states, controls=TAXI.controls, spec_dir=tmp_path)
     config = {"model": "net.pt", "estimates": ["cte", "he"], "law": {"phi": "-0.74 * cte - 0.44 * he"}}
-    check_policy(TorchEstimatorPolicy, config, system, STATES, spawn=False)
+    report = check_policy(TorchEstimatorPolicy, config, system, STATES,
+                          invalid=[{**config, "estimates": ["px", "he"]}, {**config, "model": "missing.pt"}])
+    assert "spawn" in report.passed

@@ -161,3 +161,8 @@ def test_registration_is_checked_against_the_registry():
     check_registered(StateSensor)  # a built-in
     err = fails("registration", check_registered, S.GoodSensor)
     assert "entry-points.visreach" in str(err)
+
+
+def test_diagnostics_may_depend_on_the_config():
+    check_policy(S.ConfigDiagnosticsPolicy, {"names": ["p", "q"]}, SYSTEM, STATES, spawn=False)
+    fails("class", check_policy, S.RepeatedDiagnosticsPolicy, {}, SYSTEM, STATES, spawn=False)

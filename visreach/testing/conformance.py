@@ -29,7 +29,8 @@ from visreach.core.problem import Problem, Solution
 UNKNOWN_KEY = "visreach_conformance_unknown_key"
 
 CHECKS: dict[str, str] = {
-    "class": "the class subclasses the kind's base class (Dynamics, Sensor, Policy, Solver) and has a non-empty `name`",
+    "class": "the class subclasses the kind's base class (Dynamics, Sensor, Policy, Solver), has a non-empty "
+             "`name` and a pydantic `Config`; a policy's diagnostics_for(config) gives distinct names",
     "config": "the valid config is accepted; a config with an unknown key is refused (extra='forbid'); the "
               "validated config dumps to JSON; its JSON Schema builds; every field has a description",
     "check": "`check(config, system)` accepts the valid config, and every config in `invalid` is refused "
@@ -285,6 +286,8 @@ class _Run:
     def go(self) -> Report:
         self.check_class()
         model = self.check_config()
+        if self.kind == "policies":
+            self.check_diagnostics_for(model)
         self.check_check(model)
         self.check_pickling(model)
         plugin, own = self.create(model)
@@ -327,6 +330,14 @@ class _Run:
             if not (isinstance(diag, tuple) and all(isinstance(d, str) and d for d in diag)):
                 self.fail("class", f"`diagnostics` must be a tuple of names, got {diag!r}")
         self.ok("class")
+
+    def check_diagnostics_for(self, model: BaseModel) -> None:
+        try:
+            names = declared_diagnostics(self.cls, model)
+        except Exception as exc:  # noqa: BLE001
+            self.fail("class", f"diagnostics_for(config) raised {type(exc).__name__}: {exc}")
+        if not all(isinstance(d, str) and d for d in names) or len(set(names)) != len(names):
+            self.fail("class", f"diagnostics_for(config) must give distinct non-empty names, got {names!r}")
 
     def validate(self, raw: Mapping) -> BaseModel:
         return self.cls.Config.model_validate(raw, context={"spec_dir": self.system.spec_dir})
@@ -450,7 +461,7 @@ class _Run:
         expect = {}
         if self.kind == "policies":
             expect["controls"] = (n, len(s.controls))
-            for name in self.cls.diagnostics:
+            for name in declared_diagnostics(self.cls, plugin.config):
                 expect[f"diagnostics/{name}"] = (n,)
         elif self.kind == "dynamics":
             expect["derivatives"] = (n, len(s.states))
@@ -644,11 +655,12 @@ def run_plugin(kind: str, plugin: Plugin, inputs: Mapping[str, Any]) -> dict[str
             raise _ContractError(f"act() returned a {type(action).__name__}; return "
                                  "visreach.core.contracts.Action(controls, diagnostics)")
         out = {"features": features, "controls": _array(action.controls, "act() returned controls that are")}
-        declared = tuple(type(plugin).diagnostics)
+        declared = declared_diagnostics(type(plugin), plugin.config)
         if set(action.diagnostics) != set(declared):
             raise _ContractError(f"act() returned diagnostics {sorted(action.diagnostics)}, but the class declares "
-                                 f"diagnostics = {declared}; the engine sizes its store from the class attribute, "
-                                 "so they must match exactly")
+                                 f"{declared} for this config (diagnostics_for(config), by default the class "
+                                 "attribute `diagnostics`); the engine sizes its store from that before any "
+                                 "policy exists, so they must match exactly")
         for name, value in action.diagnostics.items():
             out[f"diagnostics/{name}"] = _array(value, f"the diagnostic {name!r} is")
         return out
@@ -669,6 +681,12 @@ def run_plugin(kind: str, plugin: Plugin, inputs: Mapping[str, Any]) -> dict[str
             out[f"snapshots/{float(t)!r}"] = _array(snap, f"the snapshot at t={t} is")
         return out
     raise ValueError(kind)
+
+
+def declared_diagnostics(cls: type, config: BaseModel) -> tuple[str, ...]:
+    """The diagnostics a policy class declares for a config, as the engine reads them."""
+    fn = getattr(cls, "diagnostics_for", None)
+    return tuple(fn(config)) if fn is not None else tuple(getattr(cls, "diagnostics", ()))
 
 
 def _array(value: Any, what: str) -> np.ndarray:
