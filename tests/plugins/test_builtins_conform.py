@@ -45,6 +45,8 @@ COVERED = {
     ("sensors", "sapien-runway"): "test_sapien_runway",
     ("policies", "tiny-taxinet"): "test_tiny_taxinet",
     ("policies", "torch-estimator"): "test_torch_estimator",
+    ("sensors", "sapien-indoor"): "test_sapien_indoor",
+    ("policies", "waypoint-nav"): "test_waypoint_nav",
 }
 
 
@@ -125,3 +127,38 @@ def test_torch_estimator(tmp_path):
     report = check_policy(TorchEstimatorPolicy, config, system, STATES,
                           invalid=[{**config, "estimates": ["px", "he"]}, {**config, "model": "missing.pt"}])
     assert "spawn" in report.passed
+
+
+NAV = make_system(states=("x", "y", "theta", "v", "omega"), controls=("a", "alpha"), spec_dir=SPECS,
+                  depends_on=("x", "y", "theta"),
+                  dynamics={"x": "v * cos(theta)", "y": "v * sin(theta)", "theta": "omega", "v": "a", "omega": "alpha"})
+NAV_STATES = np.array([[8.0, 6.0, 0.0, 0.3, 0.0], [11.0, 9.0, 1.5, 0.0, 0.5],
+                       [14.0, 12.0, -2.5, 0.6, -1.0], [9.5, 13.0, 3.0, 0.1, 1.1]])
+
+
+@pytest.fixture(scope="module")
+def office():
+    from visreach.plugins.sensors.sapien_indoor import IndoorSensor
+
+    config = {"layout": "layouts/office.yaml",
+              "camera": {"width": 64, "height": 64, "fov_deg": 90, "mount_height": 0.8, "tilt_deg": 45}}
+    sensor = IndoorSensor(IndoorSensor.Config.model_validate(config, context={"spec_dir": SPECS}), NAV)
+    yield IndoorSensor, config, sensor
+    sensor.close()
+
+
+@pytest.mark.slow
+def test_sapien_indoor(office):
+    cls, config, sensor = office
+    check_sensor(cls, config, NAV, NAV_STATES[:, :3], instance=sensor,
+                 invalid=[{**config, "layout": "layouts/missing.yaml"}, {**config, "materials": {"nope": [1, 1, 1]}}])
+
+
+@pytest.mark.slow
+def test_waypoint_nav(office):
+    from visreach.plugins.policies.waypoint_nav.policy import WaypointNavPolicy
+
+    images = office[2].observe(NAV_STATES[:, :3])
+    config = {"weights": "models/waypoint_nav.pt", "goal": [11.0, 9.5]}
+    check_policy(WaypointNavPolicy, config, NAV, NAV_STATES, images,
+                 invalid=[{**config, "states": {"v": "speed"}}, {**config, "weights": "models/missing.pt"}])
