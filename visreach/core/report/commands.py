@@ -123,10 +123,13 @@ def simulate(spec, start, variant, out, as_json, horizon, dt, masks, blends, run
     td = topdown_axes(v, grid)
     from ..engine import level_functions
 
-    target, _ = level_functions(v, grid)
+    target, obstacle = level_functions(v, grid)
     outcome = f"fails at t={traj.failure_time:.1f} s" if traj.failed else "stays safe"
-    _atomic_write(out_dir / "topdown.png", plots.topdown(grid, td, [(label, traj, "#D55E00", "-")],
-                                                        f"{loaded.name} / {label}: {outcome}", target))
+    brat = v.spec.analysis.type == "brat"
+    _atomic_write(out_dir / "topdown.png", plots.topdown(
+        grid, td, [(label, traj, "#D55E00", "-")], f"{loaded.name} / {label}: {outcome}",
+        obstacle if brat else target, target_label="obstacles" if brat else "failure set",
+        goal=target if brat else None))
     if traj.frames:
         pick = np.linspace(0, len(traj.frames) - 1, min(8, len(traj.frames))).round().astype(int)
         strip = plots.image_strip([traj.frames[i] for i in sorted(set(pick.tolist()))],

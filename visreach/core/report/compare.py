@@ -85,7 +85,8 @@ def compare_runs(run_a: Path, run_b: Path, out: Path, variant_a: str | None = No
             if rest and grid.ndim > 2:
                 pairs.append((pairs[0][0], rest[0]))
             fname = f"difference_{key}"
-            figures[fname] = plots.mode_projections(grid, labels, modes, pairs, entry["description"], a.target)
+            level, level_name = a.failure_level()
+            figures[fname] = plots.mode_projections(grid, labels, modes, pairs, entry["description"], level, level_name)
             entry["figure"] = f"{fname}.png"
         result["differences"][key] = entry
     for name, data in figures.items():
@@ -105,7 +106,8 @@ def _labels(run_a, a, run_b, b) -> tuple[str, str]:
 
 
 def _as(ref: VariantData, tube: np.ndarray, label: str) -> VariantData:
-    return VariantData(label, ref.grid, ref.sample_grid, tube, ref.value, ref.target, ref.mode, ref.horizon)
+    return VariantData(label, ref.grid, ref.sample_grid, tube, ref.value, ref.target, ref.mode, ref.horizon,
+                       obstacle=ref.obstacle)
 
 
 def _html(result: dict, figures: dict, grid) -> str:

@@ -33,6 +33,14 @@ class VariantData:
     timings: dict = field(default_factory=dict)
     plugins: dict = field(default_factory=dict)  # kind -> {name, version, source}
     variant: object | None = None  # loader.Variant when known (needed to simulate)
+    obstacle: np.ndarray | None = None  # brat: level function of the obstacles, <= 0 inside
+
+    def failure_level(self) -> tuple[np.ndarray | None, str]:
+        """The level function whose <= 0 part is where the system fails outright, and its name:
+        the failure set (brt/brs) or the obstacles (brat)."""
+        if self.mode == "brat":
+            return self.obstacle, "obstacles"
+        return self.target, "failure set"
 
     @property
     def volume_fraction(self) -> float:
@@ -51,6 +59,7 @@ def from_results(results: list) -> dict[str, VariantData]:
                     "steps": int(r.solution.steps)},
             timings={k: float(x) for k, x in r.timings.items()},
             plugins=plugin_info(v), variant=v,
+            obstacle=None if r.obstacle is None else np.asarray(r.obstacle, dtype=np.float64),
         )
     return out
 
@@ -111,6 +120,7 @@ def from_h5(path: Path, loaded=None) -> dict[str, VariantData]:
                 timings=dict(info.get("timings_s", {})),
                 plugins={k: {kk: vv for kk, vv in p.items() if kk != "config"} for k, p in info.get("plugins", {}).items()},
                 variant=loaded.variants.get(name) if loaded is not None else None,
+                obstacle=np.asarray(g["obstacle"][...], dtype=np.float64) if "obstacle" in g else None,
             )
     return out
 

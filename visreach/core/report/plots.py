@@ -78,8 +78,15 @@ def tube_slice(datas: dict, axes: tuple[str, str], at: dict, title: str, markers
     target = slice_of(first.target, grid, axes, at)
     handles = []
     if (target <= 0).any():
-        ax.contourf(X, Y, (target <= 0).astype(float), levels=[0.5, 1.5], colors=[FAILURE_GREY])
-        handles.append(Patch(facecolor=FAILURE_GREY, label="goal" if first.mode == "brat" else "failure set"))
+        brat = first.mode == "brat"
+        colour = "#009E73" if brat else FAILURE_GREY
+        ax.contourf(X, Y, (target <= 0).astype(float), levels=[0.5, 1.5], colors=[colour], alpha=0.5 if brat else 1.0)
+        handles.append(Patch(facecolor=colour, alpha=0.5 if brat else 1.0, label="goal" if brat else "failure set"))
+    if first.mode == "brat" and getattr(first, "obstacle", None) is not None:
+        obst = slice_of(first.obstacle, grid, axes, at)
+        if (obst <= 0).any():
+            ax.contourf(X, Y, (obst <= 0).astype(float), levels=[0.5, 1.5], colors=["#4d4d4d"])
+            handles.append(Patch(facecolor="#4d4d4d", label="obstacles"))
     order = sorted(datas, key=lambda n: n != "ideal")  # ideal underneath
     for name in order:
         d, st = datas[name], styles[name]
@@ -153,7 +160,8 @@ def error_maps(data, estimates: dict[str, str], axes: tuple[str, str], at: dict,
     return png(fig), stats
 
 
-def mode_projections(grid, labels: np.ndarray, modes: list, pairs: list[tuple[str, str]], title: str, target=None):
+def mode_projections(grid, labels: np.ndarray, modes: list, pairs: list[tuple[str, str]], title: str, target=None,
+                     target_label: str = "failure set"):
     """Each mode's cells projected onto each plane (union over the other states), representative starred."""
     plt = _plt()
     from matplotlib.patches import Patch
@@ -191,7 +199,7 @@ def mode_projections(grid, labels: np.ndarray, modes: list, pairs: list[tuple[st
     handles = [Patch(facecolor=COLOURS[(m.id - 1) % len(COLOURS)], alpha=0.6, label=f"M{m.id}: {m.cells} cells")
                for m in modes[:8]]
     if target is not None:
-        handles.append(Patch(facecolor=FAILURE_GREY, label="failure set"))
+        handles.append(Patch(facecolor=FAILURE_GREY, label=target_label))
     axs[0][-1].legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
@@ -199,7 +207,8 @@ def mode_projections(grid, labels: np.ndarray, modes: list, pairs: list[tuple[st
 
 
 def topdown(grid, axes: tuple[str, str], trajectories: list[tuple[str, object, str, str]], title: str,
-            target=None, region=None, region_label: str = "failure mode states (projection)"):
+            target=None, region=None, region_label: str = "failure mode states (projection)",
+            target_label: str = "failure set", goal=None):
     """Trajectories on the plane `axes` (e.g. px across, py along the runway).
 
     trajectories: (label, Trajectory, colour, linestyle). target: level function (grid) whose <= 0
@@ -232,7 +241,14 @@ def topdown(grid, axes: tuple[str, str], trajectories: list[tuple[str, object, s
                 ax.axvspan(lo_x, hi_x, color=FAILURE_GREY, zorder=0)
         elif fail.any():
             ax.contourf(X, Y, fail.astype(float), levels=[0.5, 1.5], colors=[FAILURE_GREY], zorder=0)
-        handles.append(Patch(facecolor=FAILURE_GREY, edgecolor="black", label="failure set (edges in black)"))
+        handles.append(Patch(facecolor=FAILURE_GREY, edgecolor="black", label=f"{target_label} (edges in black)"))
+    if goal is not None:
+        reach = (goal <= 0).any(axis=other) if other else goal <= 0
+        if i > j:
+            reach = reach.T
+        if reach.any():
+            ax.contourf(X, Y, reach.astype(float), levels=[0.5, 1.5], colors=["#009E73"], alpha=0.5, zorder=1)
+            handles.append(Patch(facecolor="#009E73", alpha=0.5, label="goal"))
     if region is not None and region.any():
         proj = region.any(axis=other) if other else region
         if i > j:

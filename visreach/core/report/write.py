@@ -139,7 +139,8 @@ def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=prin
         tag = fs.key.replace(":", "_")
         if fs.modes:
             mname = f"modes_{tag}"
-            fig(mname, plots.mode_projections(fs.grid, fs.labels, fs.modes, pairs, fs.title, first.target))
+            level, level_name = first.failure_level()
+            fig(mname, plots.mode_projections(fs.grid, fs.labels, fs.modes, pairs, fs.title, level, level_name))
             j["figure"] = f"report/{mname}.png"
             td = topdown_axes(datas[fs.actual].variant, fs.grid)
             for m, mj in zip(fs.modes, j["modes"]):
@@ -153,8 +154,9 @@ def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=prin
                 tname = f"traj_{tag}_M{m.id}"
                 title = (f"{fs.actual} M{m.id}: from {H.state_text(m.representative, fs.grid)}\n"
                          f"{td[0]} across, {td[1]} along; shaded: the mode's states")
-                fig(tname, plots.topdown(fs.grid, td, lines, title, first.target, fs.labels == m.id,
-                                         f"M{m.id} states (projection)"))
+                fig(tname, plots.topdown(fs.grid, td, lines, title, level, fs.labels == m.id,
+                                         f"M{m.id} states (projection)", level_name,
+                                         goal=first.target if first.mode == "brat" else None))
                 mj["trajectory_figure"] = f"report/{tname}.png"
                 for v, t in trajs.items():
                     if t.frames:
