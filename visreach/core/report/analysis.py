@@ -119,7 +119,7 @@ class Loops:
 
 
 def simulate_representatives(sets: list[FailureSet], datas: dict, loops: Loops, dt: float = DEFAULT_DT,
-                             log=print) -> None:
+                             log=print, advance=lambda n: None) -> None:
     """From each mode's representative: the closed loop of the variant that fails there and of the
     one that does not (the reference), batched per variant."""
     wanted: dict[str, list[tuple[FailureSet, Mode]]] = {}
@@ -135,6 +135,7 @@ def simulate_representatives(sets: list[FailureSet], datas: dict, loops: Loops, 
         trajs = simulate(variant, x0, dt=dt, loop=loops.get(v))
         for (fs, m), t in zip(items, trajs):
             fs.trajectories.setdefault(m.id, {})[v] = t
+        advance(1)
 
 
 def image_grouping(fs: FailureSet, data: VariantData, loops: Loops, n: int = IMAGE_SAMPLES, seed: int = 0) -> None:

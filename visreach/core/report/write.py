@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import numpy as np
 
 from ... import __version__
 from ..figures import axis_label
+from ..progress import Reporter
 from . import html as H
 from . import plots
 from .analysis import Loops, failure_sets, find_modes, image_grouping, simulate_representatives
@@ -62,7 +64,8 @@ def _slice_name(axes, at) -> str:
     return f"{axes[0]}-{axes[1]}" + "".join(f"_{n}{v:g}" for n, v in at.items())
 
 
-def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=print, simulate: bool = True) -> dict:
+def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=print, simulate: bool = True,
+                      reporter=None) -> dict:
     t_start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     figdir = out / "report"
@@ -85,12 +88,18 @@ def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=prin
     can_sim = simulate and all(d.variant is not None for d in datas.values())
     if simulate and not can_sim:
         notes.append("Trajectories and images need the spec (run `visreach report SPEC --run DIR`).")
+    reporter = reporter or Reporter(enabled=sys.stderr.isatty())
     try:
         if can_sim:
-            simulate_representatives([fs for fs in sets if fs.modes], datas, loops, log=log)
-            for fs in sets:
-                log(f"report: grouping the images of {fs.key} ({fs.cells} cells)") if fs.modes else None
-                image_grouping(fs, datas[fs.actual], loops)
+            with_modes = [fs for fs in sets if fs.modes]
+            users = {v for fs in with_modes for v in (fs.actual, fs.reference)}
+            with reporter.task("report: trajectories and images", total=len(users) + len(with_modes),
+                               unit="steps") as advance:
+                simulate_representatives(with_modes, datas, loops, log=log, advance=advance)
+                for fs in with_modes:
+                    log(f"report: grouping the images of {fs.key} ({fs.cells} cells)")
+                    image_grouping(fs, datas[fs.actual], loops)
+                    advance(1)
     finally:
         renders = loops.renders()
         loops.close()
