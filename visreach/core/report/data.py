@@ -129,7 +129,8 @@ def estimate_map(data: VariantData) -> dict[str, str]:
     """Diagnostics that estimate a state: {diagnostic: state}.
 
     The rule: the policy class (or its config) may declare `state_estimates = {"cte": "px", "he":
-    "theta"}` (a mapping named `estimates` is read too); otherwise a diagnostic whose name is a state
+    "theta"}` (a mapping named `estimates` is read too), or a classmethod
+    `state_estimates_for(config)` returning one; otherwise a diagnostic whose name is a state
     (or `<state>_est`, `<state>_hat`, `est_<state>`) estimates it.
     """
     from collections.abc import Mapping
@@ -138,6 +139,14 @@ def estimate_map(data: VariantData) -> dict[str, str]:
     declared = {}
     if data.variant is not None:
         cls, config = data.variant.policy.registration.cls, data.variant.policy.config
+        method = getattr(cls, "state_estimates_for", None)
+        if callable(method):
+            try:
+                value = method(config)
+            except Exception:  # a policy's own bug must not take the report down
+                value = None
+            if isinstance(value, Mapping):
+                declared = {str(k): str(v) for k, v in value.items()}
         for holder in (config, cls):
             for attr in ("state_estimates", "estimates"):
                 value = getattr(holder, attr, None)
