@@ -100,7 +100,7 @@ def test_a_broken_plugin_is_named_and_the_rest_keep_working(site):
 
 
 def test_unknown_name_lists_the_registered_ones():
-    with pytest.raises(UserError, match="registered: state"):
+    with pytest.raises(UserError, match=r"registered: .*\bstate\b"):
         build_registry(entry_points=False).get("sensors", "nope")
 
 

@@ -7,8 +7,10 @@ BUILTINS = (
     "visreach.plugins.dynamics.casadi",
     "visreach.plugins.sensors.state",
     "visreach.plugins.sensors.sapien_runway",
+    "visreach.plugins.sensors.sapien_indoor",
     "visreach.plugins.policies.state_feedback",
     "visreach.plugins.policies.estimator",
     "visreach.plugins.policies.tiny_taxinet",
+    "visreach.plugins.policies.waypoint_nav",
     "visreach.plugins.solvers.levelset",
 )
