@@ -148,6 +148,10 @@ def error_maps(data, estimates: dict[str, str], axes: tuple[str, str], at: dict,
         unit = g.axis(state).unit
         cb.set_label(f"|{diag} - {state}| [{unit}]" if unit else f"|{diag} - {state}|")
         if tube.any():
+            import matplotlib as mpl
+
+            with mpl.rc_context({"hatch.color": "white", "hatch.linewidth": 0.6}):
+                ax.contourf(tx, ty, tube, levels=[0.5, 1.5], colors="none", hatches=["///"])
             ax.contour(tx, ty, tube, levels=[0.5], colors=["white"], linewidths=2.2)
             ax.contour(tx, ty, tube, levels=[0.5], colors=["#D55E00"], linewidths=1.1)
         ax.set_xlabel(axis_label(xa))
@@ -155,7 +159,7 @@ def error_maps(data, estimates: dict[str, str], axes: tuple[str, str], at: dict,
         ax.set_title(f"|{diag} - {state}|: error of the {state} estimate", fontsize=10)
         stats[diag] = {"state": state, "mean_abs_error": float(np.nanmean(err)), "max_abs_error": float(np.nanmax(err))}
     shown = at_text(g, _nodes_at(g, axes, at))
-    fig.suptitle(f"{title}" + (f" at {shown}" if shown else "") + "  (orange/white line: tube boundary)", fontsize=11)
+    fig.suptitle(f"{title}" + (f" at {shown}" if shown else "") + "  (white hatching: in the tube; orange line: its boundary)", fontsize=11)
     fig.tight_layout()
     return png(fig), stats
 
