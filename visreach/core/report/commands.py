@@ -141,6 +141,8 @@ def simulate(spec, start, variant, out, as_json, horizon, dt, masks, blends, run
 
             fdir = out_dir / "frames"
             fdir.mkdir(exist_ok=True)
+            for old in fdir.glob("[0-9][0-9][0-9][0-9]_t*.png"):  # frames of an earlier, longer run
+                old.unlink()
             for k, (t, img) in enumerate(traj.frames):
                 plt.imsave(fdir / f"{k:04d}_t{t:06.2f}.png", img)
                 record["frames"].append(f"frames/{k:04d}_t{t:06.2f}.png")
