@@ -53,6 +53,8 @@ class TinyTaxiNetPolicy(EstimatorPolicy):
     name = "tiny-taxinet"
     Config = TinyTaxiNetConfig
     diagnostics = OUTPUTS
+    # Which state each estimate estimates, for the report's estimation-error maps.
+    state_estimates = {"cte": "px", "he": "theta"}
 
     @classmethod
     def load_network(cls, config: TinyTaxiNetConfig, system: System):
