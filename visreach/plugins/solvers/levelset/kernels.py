@@ -18,7 +18,9 @@ import os
 
 # numba's default OpenMP layer spins its idle threads between parallel regions; with the cores shared
 # (other solves, other users) the spinning steals the very cores the next stage needs. Sleep instead,
-# unless the user chose otherwise. Must be set before numba starts its thread pool.
+# unless the user chose otherwise. libgomp reads it once, when it is loaded: torch's bundled libgomp
+# has the same soname and is shared with numba when torch was imported first, and then this is too late
+# (set OMP_WAIT_POLICY=PASSIVE in the environment instead).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
