@@ -52,3 +52,16 @@ def test_the_registry_lists_the_three_plugins(visreach_registry):
     ours = {(r.kind, r.name) for r in registry if r.source.startswith("visreach-pendulum")}
     assert ours == {("dynamics", "pendulum"), ("sensors", "pendulum-camera"), ("policies", "pendulum-moments")}
     assert not registry.broken
+
+
+def test_the_json_schema_describes_these_configs(visreach_cli):
+    """`visreach schema` merges every plugin's nested config models by class name, so the nested
+    models here have names no other plugin uses (MomentsGains, not Gains: tiny-taxinet has one)."""
+    res = visreach_cli("schema", plugins="pendulum")
+    assert res.returncode == 0, res.stderr
+    defs = json.loads(res.stdout)["$defs"]
+    assert set(defs["MomentsGains"]["properties"]) == {"angle", "rate"}
+    assert set(defs["PendulumGlare"]["properties"]) == {"x", "y", "radius", "level"}
+    sensors = {o["title"]: o for o in defs["SensorChoice"]["anyOf"]}
+    camera = sensors["pendulum-camera"]["properties"]["config"]
+    assert camera["properties"]["size"]["description"] == "image width and height in pixels"

@@ -17,7 +17,7 @@ from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
 
 
-class Glare(BaseModel):
+class PendulumGlare(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     x: float = Field(0.8, ge=0, le=1, description="horizontal position, as a fraction of the image width")
@@ -26,7 +26,7 @@ class Glare(BaseModel):
     level: int = Field(200, ge=0, le=255, description="grey level of the spot")
 
 
-class CameraConfig(BaseModel):
+class PendulumCameraConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     size: int = Field(32, ge=8, le=512, description="image width and height in pixels")
@@ -36,24 +36,24 @@ class CameraConfig(BaseModel):
     bob_radius: float = Field(2.5, ge=0, description="radius of the bob at the rod's tip in pixels (0: no bob)")
     rod_level: int = Field(255, ge=0, le=255, description="grey level of the rod and bob")
     background: int = Field(20, ge=0, le=255, description="grey level of the background")
-    glare: Glare | None = Field(None, description="a bright spot fixed in the image (a reflection); none by default")
+    glare: PendulumGlare | None = Field(None, description="a bright spot fixed in the image (a reflection); none by default")
 
 
 class PendulumCamera(Sensor):
     """A size x size grayscale picture (uint8) of the pendulum rod and bob."""
 
     name = "pendulum-camera"
-    Config = CameraConfig
+    Config = PendulumCameraConfig
     chunk = 1024  # images drawn at once, to bound the memory of the float work arrays
 
     @classmethod
-    def check(cls, config: CameraConfig, system: System) -> None:
+    def check(cls, config: PendulumCameraConfig, system: System) -> None:
         columns = system.depends_on or system.states
         if config.angle not in columns:
             raise UserError(f"sensor.config.angle: the camera needs the angle state {config.angle!r} in "
                             f"sensor.depends_on (got {list(columns)})")
 
-    def __init__(self, config: CameraConfig, system: System):
+    def __init__(self, config: PendulumCameraConfig, system: System):
         super().__init__(config, system)
         self.check(config, system)
         self._column = (system.depends_on or system.states).index(config.angle)

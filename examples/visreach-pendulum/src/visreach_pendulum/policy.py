@@ -18,7 +18,7 @@ from visreach.core.contracts import Action, Policy, System
 from visreach.core.errors import UserError
 
 
-class Gains(BaseModel):
+class MomentsGains(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     angle: float = Field(20.0, description="torque (N m) per radian of estimated angle")
@@ -29,7 +29,7 @@ class MomentsConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     threshold: int = Field(100, ge=0, le=254, description="grey level above which a pixel counts as the rod")
-    gains: Gains = Field(default_factory=Gains, description="PD gains of the law")
+    gains: MomentsGains = Field(default_factory=MomentsGains, description="PD gains of the law")
     max_torque: float = Field(6.0, gt=0, description="the torque saturates at +-max_torque (N m)")
     rate: str = Field("omega", description="state holding the angular rate (rad/s)")
 
