@@ -220,3 +220,11 @@ def test_cuda_matches_cpu(scheme):  # pragma: no cover - needs a GPU
     np.testing.assert_allclose(gpu.value, cpu.value, atol=1e-9)
     auto = run(p, scheme=scheme)
     assert auto.info["device"] == "cuda" and auto.value.dtype == np.float32
+
+
+def test_passes_the_plugin_conformance_checks():
+    from visreach.testing.conformance import check_registered, check_solver
+
+    report = check_solver(LevelSetSolver, {"accuracy": "low"}, invalid=[{"cfl": 2}, {"nope": 1}])
+    assert "spawn" in str(report) and "semantics" in str(report)
+    check_registered(LevelSetSolver)
