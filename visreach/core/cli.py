@@ -186,6 +186,9 @@ COMMAND_MODULES = ("visreach.core.report.commands",)
 
 
 def main(argv: list[str] | None = None) -> None:
+    # Idle OpenMP threads that spin steal the cores that render workers are pinned to; this must be
+    # set before numba or torch loads OpenMP.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     _attach_commands()
     debug = os.environ.get("VISREACH_DEBUG", "") not in ("", "0")
     try:
