@@ -139,3 +139,31 @@ def test_variants_are_solved_side_by_side(tmp_path):
     assert fast.failing.sum() > slow.failing.sum()  # faster robots reach the boundary from farther
     with h5py.File(tmp_path / "out" / "results.h5") as fh:
         assert set(fh) == {"nominal", "fast"}
+
+
+class ClosingSensorConfig(__import__("pydantic").BaseModel):
+    marks: str
+
+
+class ClosingSensor(Sensor):
+    """Leaves a file behind when closed, so the test can see each worker closed it."""
+
+    name = "closing"
+    Config = ClosingSensorConfig
+
+    def observe(self, states):
+        return np.array(states)
+
+    def close(self):
+        Path(self.config.marks, f"closed-{__import__('os').getpid()}").touch()
+
+
+def test_worker_processes_close_their_plugins(tmp_path):
+    reg = build_registry(entry_points=False)
+    reg.add("sensors", ClosingSensor, "test", "0")
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    path = spec(tmp_path, "closing").read_text().replace("depends_on: [x, th]}", f"depends_on: [x, th], config: {{marks: '{marks}'}}}}")
+    (tmp_path / "spec.yaml").write_text(path)
+    verify(load_spec(tmp_path / "spec.yaml", registry=reg), tmp_path / "out", workers=2, log=quiet)
+    assert len(list(marks.glob("closed-*"))) == 2

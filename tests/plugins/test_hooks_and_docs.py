@@ -122,20 +122,15 @@ def test_the_schema_keeps_every_plugin_s_nested_models():
     """`visreach schema` merges nested config models by class name: two plugins with different
     nested models of one name would share a $defs entry, and editors would check one against the
     other's keys."""
-    from visreach.core.schema import spec_schema
+    from visreach.core.schema import plugin_config_schema, spec_schema
 
     registry = build_registry(entry_points=False)
     defs = spec_schema(registry)["$defs"]
     clashes = []
     for reg in registry:
-        own = reg.cls.Config.model_json_schema(ref_template="#/$defs/{model}").get("$defs", {})
+        _, own = plugin_config_schema(reg.kind, reg.name, reg.cls)
         clashes += [f"{reg.kind} {reg.name!r}: {name}" for name, d in own.items() if defs.get(name) != d]
-    new = sorted(set(clashes) - KNOWN_SCHEMA_CLASHES)
-    assert not new, ("nested config models whose $defs entry in `visreach schema` is another plugin's: "
-                     + "; ".join(new) + " (rename the nested model, or key $defs by plugin in visreach/core/schema.py)")
-
-
-# Known: sapien-indoor's PoseNames (x, y, heading defaulting to x, y, theta) is shown with
-# sapien-runway's PoseNames (defaults px, py, theta) in `visreach schema`. To fix in
-# visreach/core/schema.py (key each plugin's $defs apart) or by renaming the class; then empty this.
-KNOWN_SCHEMA_CLASHES = {"sensors 'sapien-indoor': PoseNames"}
+    assert not clashes, "nested config models whose $defs entry in `visreach schema` is not their own: " + "; ".join(clashes)
+    # Two built-ins have a nested model named PoseNames with different defaults; each keeps its own.
+    poses = [d for name, d in defs.items() if name.endswith(".PoseNames")]
+    assert len(poses) == 2 and poses[0] != poses[1]

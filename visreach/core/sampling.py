@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import multiprocessing.util as mp_util
 import os
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -165,6 +166,8 @@ def _init_worker(recipe: Recipe, counter) -> None:
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
     _pipeline = Pipeline(recipe)
+    # Close the worker's plugins (renderers, files) when the pool shuts the process down.
+    mp_util.Finalize(None, _pipeline.close, exitpriority=10)
 
 
 def _run_batch(batch: int):

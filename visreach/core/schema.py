@@ -8,12 +8,19 @@ from .spec import Spec
 TEMPLATE = "#/$defs/{model}"
 
 
+def plugin_config_schema(kind: str, name: str, cls) -> tuple[dict, dict]:
+    """A plugin's config schema and its nested models, named apart from every other plugin's."""
+    prefix = f"{kind}.{name}."
+    config = cls.Config.model_json_schema(ref_template="#/$defs/" + prefix + "{model}")
+    return config, {prefix + key: value for key, value in config.pop("$defs", {}).items()}
+
+
 def _choices(kind: str, registry: Registry, defs: dict, extra: dict | None = None) -> dict:
     options = []
     for name in registry.names(kind):
         cls = registry.get(kind, name).cls
-        config = cls.Config.model_json_schema(ref_template=TEMPLATE)
-        defs.update(config.pop("$defs", {}))
+        config, nested = plugin_config_schema(kind, name, cls)
+        defs.update(nested)
         properties = {"type": {"const": name}, "config": config}
         properties.update(extra or {})
         options.append({"type": "object", "title": name, "properties": properties, "required": ["type"],
