@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import yaml
 
 from visreach.core.engine import verify
@@ -38,7 +37,8 @@ def small_spec(tmp_path, layout, obstacles=None):
     spec["analysis"]["horizon"] = 6.0
     spec["sensor"]["config"]["layout"] = str(SPECS / "layouts" / "office.yaml")
     spec["policy"]["config"]["weights"] = str(WEIGHTS)
-    spec["obstacles"] = obstacles if obstacles is not None else layout.conditions(0.18)
+    spec["obstacles"] = obstacles if obstacles is not None else {
+        "layout": str(SPECS / "layouts" / "office.yaml"), "states": ["x", "y"], "inflate": 0.18}
     spec["report"]["slices"] = [{"axes": ["x", "y"], "at": {"theta": 0.0, "v": 0.3, "omega": 0.0}}]
     path = tmp_path / "small.yaml"
     path.write_text(yaml.safe_dump(spec, sort_keys=False))
@@ -63,17 +63,14 @@ def test_small_brat_with_the_real_sensor_and_network(tmp_path, layout, sensor):
     controls = result.sampled["controls"]
     assert np.isfinite(controls).all()
     assert np.abs(controls[..., 0]).max() <= 1.0 + 1e-9 and np.abs(controls[..., 1]).max() <= 2.0 + 1e-9
+    # the obstacle level function is the layout's signed distance less the robot's radius
+    np.testing.assert_allclose(result.obstacle, sd - 0.18, atol=1e-12)
     # the field sees the network's waypoint, which depends only on the pose, v and omega
     assert "diagnostics/wp_x" in result.sampled
     assert np.isfinite(result.sampled["diagnostics/wp_x"]).all()
 
 
 def test_the_shipped_spec_validates(layout):
-    try:
-        loaded = load_spec(SPECS / "waypoint-nav.yaml", registry=registry())
-    except Exception as exc:  # the layout form of `obstacles` lands in the spec envelope separately
-        if "obstacles" in str(exc):
-            pytest.skip(f"this visreach does not read obstacles from a layout yet: {str(exc).splitlines()[-1]}")
-        raise
+    loaded = load_spec(SPECS / "waypoint-nav.yaml", registry=registry())
     assert loaded.base.grid.shape == (51, 51, 11, 11, 11)
     assert loaded.base.system.depends_on == ("x", "y", "theta")
