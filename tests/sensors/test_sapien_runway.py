@@ -352,7 +352,7 @@ def test_no_vulkan_device_is_a_user_error():
 
 
 def test_no_device_errors_are_recognised():
-    from visreach.plugins.sensors.sapien_runway.sensor import _is_no_device
+    from visreach.plugins.sensors.sapien_common import is_no_device as _is_no_device
 
     assert _is_no_device(RuntimeError("failed to find a rendering device"))
     assert _is_no_device(RuntimeError("vk::Instance::vkCreateInstance: ErrorIncompatibleDriver"))

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..sapien_common import PoseColumns
 
 from visreach.core.contracts import SpecPath
 
@@ -17,19 +19,12 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class PoseNames(_Strict):
+class PoseNames(PoseColumns):
     """Which `depends_on` state columns carry the robot's pose."""
 
     x: str = Field("x", description="state holding the x position (m)")
     y: str = Field("y", description="state holding the y position (m)")
     heading: str = Field("theta", description="state holding the heading (counter-clockwise from +x)")
-
-    @model_validator(mode="after")
-    def _distinct(self):
-        names = [self.x, self.y, self.heading]
-        if len(set(names)) != 3:
-            raise ValueError(f"pose state names must be distinct, got {names}")
-        return self
 
 
 class IndoorCameraConfig(_Strict):

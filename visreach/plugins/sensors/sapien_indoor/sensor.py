@@ -10,24 +10,8 @@ from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
 from visreach.core.layout import load_layout
 
+from ..sapien_common import is_no_device, no_device_error
 from .config import IndoorSensorConfig
-
-VULKAN_HELP = (
-    "the sapien-indoor sensor needs a Vulkan device to render with SAPIEN, and none was found ({why}). "
-    "On a machine without a GPU, install Mesa's lavapipe CPU driver, version 23 or newer: on Debian 12, "
-    "`apt-get install -t bookworm-backports mesa-vulkan-drivers` (enable bookworm-backports first; "
-    "Debian 12's own Mesa 22.3 is rejected); elsewhere install your GPU's Vulkan driver or a recent "
-    "mesa-vulkan-drivers. Check that VK_ICD_FILENAMES, if set, names an existing ICD file."
-)
-
-
-def _is_no_device(err: BaseException) -> bool:
-    text = str(err).lower()
-    return any(
-        s in text
-        for s in ("rendering device", "vulkan", "vk_", "physical device", "failed to find", "no device", "icd")
-    )
-
 
 def _columns(config: IndoorSensorConfig, system: System) -> tuple[str, ...]:
     columns = tuple(system.depends_on) or tuple(system.states)
@@ -94,8 +78,8 @@ class IndoorSensor(Sensor):
         try:
             return self._scene.render(pose[:, 0], pose[:, 1], pose[:, 2] * self._heading_scale)
         except RuntimeError as e:
-            if _is_no_device(e):
-                raise UserError(VULKAN_HELP.format(why=str(e).strip() or type(e).__name__)) from None
+            if is_no_device(e):
+                raise no_device_error("sapien-indoor", e) from None
             raise
 
     def close(self) -> None:
@@ -114,6 +98,6 @@ def _make_scene(layout, config: IndoorSensorConfig):
     try:
         return IndoorScene(layout, config)
     except RuntimeError as e:
-        if _is_no_device(e):
-            raise UserError(VULKAN_HELP.format(why=str(e).strip() or type(e).__name__)) from None
+        if is_no_device(e):
+            raise no_device_error("sapien-indoor", e) from None
         raise

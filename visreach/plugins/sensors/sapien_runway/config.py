@@ -15,24 +15,19 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from ..sapien_common import PoseColumns
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class PoseNames(_Strict):
+class PoseNames(PoseColumns):
     """Which `depends_on` state columns carry the aircraft pose."""
 
     x: str = Field("px", description="state holding the cross-track error (m, positive = right of the centreline)")
     y: str = Field("py", description="state holding the downtrack position (m, along the runway)")
     heading: str = Field("theta", description="state holding the heading error (positive = nose right)")
-
-    @model_validator(mode="after")
-    def _distinct(self):
-        names = [self.x, self.y, self.heading]
-        if len(set(names)) != 3:
-            raise ValueError(f"pose state names must be distinct, got {names}")
-        return self
 
 
 class CameraConfig(_Strict):

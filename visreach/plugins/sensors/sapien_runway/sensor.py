@@ -11,6 +11,7 @@ from visreach import __version__
 from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
 
+from ..sapien_common import is_no_device, no_device_error
 from .config import RunwaySensorConfig
 
 # Bump when the scene, its lighting or the image pipeline changes what a state renders to: the
@@ -23,31 +24,6 @@ def _sapien_version() -> str:
         return metadata.version("sapien")
     except metadata.PackageNotFoundError:  # pragma: no cover
         return "?"
-
-
-VULKAN_HELP = (
-    "the sapien-runway sensor needs a Vulkan device to render with SAPIEN, and none was found ({why}). "
-    "On a machine without a GPU, install Mesa's lavapipe CPU driver, version 23 or newer: on Debian 12, "
-    "`apt-get install -t bookworm-backports mesa-vulkan-drivers` (enable bookworm-backports first; "
-    "Debian 12's own Mesa 22.3 is rejected); elsewhere install your GPU's Vulkan driver or a recent "
-    "mesa-vulkan-drivers. Check that VK_ICD_FILENAMES, if set, names an existing ICD file."
-)
-
-
-_NO_DEVICE_SIGNS = (
-    "rendering device",  # SAPIEN: "failed to find a rendering device"
-    "initializationfailed",
-    "incompatibledriver",
-    "vkcreateinstance",
-    "libvulkan",
-    "vulkan library",
-    "no vulkan",
-)
-
-
-def _is_no_device(err: BaseException) -> bool:
-    text = str(err).lower().replace(" ", "")
-    return any(s.replace(" ", "") in text for s in _NO_DEVICE_SIGNS)
 
 
 class RunwaySensor(Sensor):
@@ -120,8 +96,8 @@ def _make_scene(config: RunwaySensorConfig):
     try:
         return RunwayScene(config)
     except RuntimeError as e:
-        if _is_no_device(e):
-            raise UserError(VULKAN_HELP.format(why=str(e).strip() or type(e).__name__)) from None
+        if is_no_device(e):
+            raise no_device_error("sapien-runway", e) from None
         raise
 
 
@@ -129,6 +105,6 @@ def _render(scene, px, py, heading):
     try:
         return scene.render(px, py, heading)
     except RuntimeError as e:
-        if _is_no_device(e):
-            raise UserError(VULKAN_HELP.format(why=str(e).strip() or type(e).__name__)) from None
+        if is_no_device(e):
+            raise no_device_error("sapien-runway", e) from None
         raise
