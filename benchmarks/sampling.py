@@ -33,15 +33,16 @@ def grid_overrides(n: int) -> list[str]:
         f"analysis.sample_points.{s}={side}" for s in ("px", "py", "theta")]
 
 
-def raw_renderer(loaded, n: int) -> float:
+def raw_renderer(loaded, batch: int) -> float:
+    """The camera alone on the same poses, in the same batches, as the pipeline renders."""
     variant = loaded.base
     pin_to_core(0)
     sensor = variant.sensor.create(variant.system)
-    states = variant.sample_grid.sub(variant.system.depends_on).states()[:n]
-    sensor.observe(states[:16])  # the first picture of a process costs seconds
+    states = variant.sample_grid.sub(variant.system.depends_on).states()
+    sensor.observe(states[:batch])  # the first pictures of a process cost seconds
     t = time.perf_counter()
-    for start in range(0, len(states), 512):
-        sensor.observe(states[start:start + 512])
+    for start in range(0, len(states), batch):
+        sensor.observe(states[start:start + batch])
     rate = len(states) / (time.perf_counter() - t)
     sensor.close()
     os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
@@ -88,7 +89,7 @@ def main() -> None:
     cfg = loaded.base.sensor.config.camera
     print(f"taxinet morning camera {cfg.width}x{cfg.height}, {loaded.base.sample_grid.size} states, "
           f"batches of {args.batch}, {os.cpu_count()} cores")
-    raw = raw_renderer(loaded, min(args.states, 3000))
+    raw = raw_renderer(loaded, args.batch)
     print(f"raw renderer, 1 process pinned:      {raw:8.1f} images/s")
     results = {}
     for workers in (1, 2):
