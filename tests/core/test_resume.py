@@ -114,3 +114,20 @@ def test_a_second_run_on_the_same_folder_is_refused(tmp_path, reference):
     first.wait()
     assert second.returncode == 1 and "in use by another visreach run" in second.stderr
     assert "Traceback" not in second.stderr
+
+
+def test_killed_while_writing_the_report_leaves_no_half_file(tmp_path, reference):
+    spec, value, _ = reference
+    out = tmp_path / "out"
+    proc = start(spec, out)
+    # results.h5 lands before the report is written; kill as soon as it does.
+    assert wait_until(lambda: (out / "results.h5").exists() or proc.poll() is not None)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "report.html").exists() or (out / "report.html").read_text().rstrip().endswith("</html>")
+    again = start(spec, out)
+    log = again.communicate(timeout=600)[0]
+    assert again.returncode == 0 and "field reused" in log, log
+    assert (out / "report.html").read_text().rstrip().endswith("</html>")
+    with h5py.File(out / "results.h5") as fh:
+        np.testing.assert_array_equal(fh["nominal/value"][...], value)
