@@ -50,6 +50,18 @@ analysis:
   horizon: 25.0       # the farthest corners are about 12 m of path from the goal at <= 0.6 m/s
   solver: {type: levelset, config: {accuracy: low}}
 
+variants:
+  # The reference: the map expert's waypoint from the true pose, through the same planner. What
+  # fails with the camera but not here is what vision costs.
+  ideal:
+    sensor: {type: state, depends_on: [x, y, theta]}
+    policy:
+      type: expert-waypoint
+      config:
+        layout: layouts/office.yaml
+        goal: [11.0, 9.5]
+        limits: {v_max: 0.6, omega_max: 1.1, t_min: 1.5, t_max: 6.0, control_dt: 0.1, a_max: 1.0, alpha_max: 2.0}
+
 report:
   slices:
     - {axes: [x, y], at: {theta: 0.0, v: 0.3, omega: 0.0}}

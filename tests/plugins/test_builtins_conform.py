@@ -47,6 +47,7 @@ COVERED = {
     ("policies", "torch-estimator"): "test_torch_estimator",
     ("sensors", "sapien-indoor"): "test_sapien_indoor",
     ("policies", "waypoint-nav"): "test_waypoint_nav",
+    ("policies", "expert-waypoint"): "test_expert_waypoint",
 }
 
 
@@ -162,3 +163,11 @@ def test_waypoint_nav(office):
     config = {"weights": "models/waypoint_nav.pt", "goal": [11.0, 9.5]}
     check_policy(WaypointNavPolicy, config, NAV, NAV_STATES, images,
                  invalid=[{**config, "states": {"v": "speed"}}, {**config, "weights": "models/missing.pt"}])
+
+
+def test_expert_waypoint():
+    from visreach.plugins.policies.waypoint_nav.expert_policy import ExpertWaypointPolicy
+
+    config = {"layout": "layouts/office.yaml", "goal": [11.0, 9.5]}
+    check_policy(ExpertWaypointPolicy, config, NAV, NAV_STATES, NAV_STATES[:, :3],
+                 invalid=[{**config, "layout": "layouts/missing.yaml"}, {**config, "states": {"v": "speed"}}])
