@@ -119,9 +119,8 @@ def test_the_kit_signatures_match_the_docs():
 
 
 def test_the_schema_keeps_every_plugin_s_nested_models():
-    """`visreach schema` merges nested config models by class name: two plugins with different
-    nested models of one name would share a $defs entry, and editors would check one against the
-    other's keys."""
+    """Two plugins with different nested models of one name must not share a $defs entry in
+    `visreach schema`, or editors would check one plugin's keys against the other's."""
     from visreach.core.schema import plugin_config_schema, spec_schema
 
     registry = build_registry(entry_points=False)

@@ -55,13 +55,12 @@ def test_the_registry_lists_the_three_plugins(visreach_registry):
 
 
 def test_the_json_schema_describes_these_configs(visreach_cli):
-    """`visreach schema` merges every plugin's nested config models by class name, so the nested
-    models here have names no other plugin uses (MomentsGains, not Gains: tiny-taxinet has one)."""
+    """`visreach schema` files each plugin's nested config models under the plugin's own prefix."""
     res = visreach_cli("schema", plugins="pendulum")
     assert res.returncode == 0, res.stderr
     defs = json.loads(res.stdout)["$defs"]
-    assert set(defs["MomentsGains"]["properties"]) == {"angle", "rate"}
-    assert set(defs["PendulumGlare"]["properties"]) == {"x", "y", "radius", "level"}
+    assert set(defs["policies.pendulum-moments.MomentsGains"]["properties"]) == {"angle", "rate"}
+    assert set(defs["sensors.pendulum-camera.PendulumGlare"]["properties"]) == {"x", "y", "radius", "level"}
     sensors = {o["title"]: o for o in defs["SensorChoice"]["anyOf"]}
     camera = sensors["pendulum-camera"]["properties"]["config"]
     assert camera["properties"]["size"]["description"] == "image width and height in pixels"
