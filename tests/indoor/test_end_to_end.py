@@ -28,6 +28,7 @@ def small_spec(tmp_path, layout, obstacles=None):
     """The shipped spec on an 11 x 11 x 5 x 3 x 3 grid over 3 m x 3 m around the goal."""
     spec = yaml.safe_load((SPECS / "waypoint-nav.yaml").read_text())
     spec["name"] = "waypoint-nav-small"
+    spec.pop("variants", None)  # the camera system alone; the ideal reference has its own test
     st = spec["system"]["states"]
     st["x"].update(range=[9.5, 12.5], points=11)
     st["y"].update(range=[8.0, 11.0], points=11)
@@ -74,3 +75,20 @@ def test_the_shipped_spec_validates(layout):
     loaded = load_spec(SPECS / "waypoint-nav.yaml", registry=registry())
     assert loaded.base.grid.shape == (51, 51, 11, 11, 11)
     assert loaded.base.system.depends_on == ("x", "y", "theta")
+
+
+def test_the_ideal_reference_runs_end_to_end(tmp_path, layout):
+    spec = yaml.safe_load(small_spec(tmp_path, layout).read_text())
+    shipped = yaml.safe_load((SPECS / "waypoint-nav.yaml").read_text())["variants"]
+    shipped["ideal"]["policy"]["config"]["layout"] = str(SPECS / "layouts" / "office.yaml")
+    spec["variants"] = shipped
+    path = tmp_path / "with-ideal.yaml"
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
+    (result,) = verify(load_spec(path), tmp_path / "run", workers=1, variants=["ideal"], log=lambda m: None,
+                       report=False)
+    X = np.meshgrid(*[a.nodes for a in result.variant.grid.axes], indexing="ij")
+    in_goal = (X[0] - 11.0) ** 2 + (X[1] - 9.5) ** 2 <= 0.3 ** 2
+    sd = layout.signed_distance(np.stack([X[0].ravel(), X[1].ravel()], 1)).reshape(in_goal.shape)
+    assert not result.failing[in_goal].any() and result.failing[sd <= 0.18].all()
+    assert 0.02 < result.failing[sd > 0.18].mean() < 0.98
+    assert "diagnostics/wp_x" in result.sampled
