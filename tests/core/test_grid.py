@@ -53,3 +53,10 @@ def test_grid_too_large_is_refused_with_the_estimate():
     with pytest.raises(UserError, match=r"10000 x 10000 .* GiB"):
         g.check_fits(per_node_bytes=200, available=2**30)
     g.check_fits(per_node_bytes=1, available=2**40)
+
+
+def test_nearest_node_wraps_or_clamps():
+    a = Axis("x", 0, 1, 11)
+    assert [a.nearest(v) for v in (-5, 0.04, 0.06, 0.5, 7)] == [0, 0, 1, 5, 10]
+    p = Axis("t", 0, 4, 4, periodic=True)
+    assert [p.nearest(v) for v in (3.6, -0.4, 4.0, 5.2)] == [0, 0, 0, 1]

@@ -24,15 +24,10 @@ def slice_of(values: np.ndarray, grid, axes: tuple[str, str], at: dict[str, floa
             index.append(slice(None))
         else:
             value = at.get(a.name, (a.lo + a.hi) / 2)
-            index.append(_nearest(a, value))
+            index.append(a.nearest(value))
     plane = values[tuple(index)]
     kept = [a.name for a in grid.axes if a.name in axes]
     return plane if kept == list(axes) else plane.T
-
-
-def _nearest(axis, value: float) -> int:
-    i = round((value - axis.lo) / axis.spacing)
-    return i % axis.points if axis.periodic else min(max(i, 0), axis.points - 1)
 
 
 def slice_figures(loaded, results: list, folder: Path) -> list[Path]:

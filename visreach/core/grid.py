@@ -31,6 +31,11 @@ class Axis:
     def nodes(self) -> np.ndarray:
         return self.lo + self.spacing * np.arange(self.points, dtype=np.float64)
 
+    def nearest(self, value: float) -> int:
+        """Index of the node nearest `value`: wrapped on a periodic axis, clamped on another."""
+        i = round((value - self.lo) / self.spacing)
+        return i % self.points if self.periodic else min(max(i, 0), self.points - 1)
+
     def with_points(self, points: int) -> "Axis":
         return Axis(self.name, self.lo, self.hi, points, self.periodic, self.unit, self.label)
 
@@ -80,11 +85,7 @@ class Grid:
         return Grid(tuple(self.axis(n) for n in names))
 
     def nearest_index(self, state: dict[str, float]) -> tuple[int, ...]:
-        out = []
-        for a in self.axes:
-            i = round((state[a.name] - a.lo) / a.spacing)
-            out.append(i % a.points if a.periodic else min(max(i, 0), a.points - 1))
-        return tuple(out)
+        return tuple(a.nearest(state[a.name]) for a in self.axes)
 
     def interpolate(self, values: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Multilinear interpolation of grid-shaped `values` (trailing dims allowed) at points [B, ndim].

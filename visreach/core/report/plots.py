@@ -56,9 +56,7 @@ def _nodes_at(grid, axes, at) -> dict:
         if a.name in axes:
             continue
         v = at.get(a.name, (a.lo + a.hi) / 2)
-        i = int(round((v - a.lo) / a.spacing))
-        i = i % a.points if a.periodic else min(max(i, 0), a.points - 1)
-        out[a.name] = float(a.nodes[i])
+        out[a.name] = float(a.nodes[a.nearest(v)])
     return out
 
 
