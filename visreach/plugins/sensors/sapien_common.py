@@ -3,6 +3,7 @@ pose-column names model."""
 
 from __future__ import annotations
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, model_validator
 
 from visreach.core.errors import UserError
@@ -33,6 +34,19 @@ def is_no_device(err: BaseException) -> bool:
 
 def no_device_error(sensor: str, err: BaseException) -> UserError:
     return UserError(VULKAN_HELP.format(sensor=sensor, why=str(err).strip() or type(err).__name__))
+
+
+def pose_of(sensor: str, states, columns: tuple[str, ...], index: list[int]) -> np.ndarray:
+    """The pose columns [B, 3] of a batch of `depends_on` states, checked for shape and finiteness."""
+    states = np.asarray(states, dtype=np.float64)
+    if states.ndim == 1 and len(columns) == 1:
+        states = states[:, None]
+    if states.ndim != 2 or states.shape[1] != len(columns):
+        raise ValueError(f"{sensor}: states must be [B, {len(columns)}] over {list(columns)}, got shape {states.shape}")
+    pose = states[:, index]
+    if not np.all(np.isfinite(pose)):
+        raise ValueError(f"{sensor}: pose states must be finite")
+    return pose
 
 
 class PoseColumns(BaseModel):

@@ -10,7 +10,7 @@ from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
 from visreach.core.layout import load_layout
 
-from ..sapien_common import is_no_device, no_device_error
+from ..sapien_common import is_no_device, no_device_error, pose_of
 from .config import IndoorSensorConfig
 
 def _columns(config: IndoorSensorConfig, system: System) -> tuple[str, ...]:
@@ -64,17 +64,9 @@ class IndoorSensor(Sensor):
         return self._scene
 
     def observe(self, states: np.ndarray) -> np.ndarray:
-        states = np.asarray(states, dtype=np.float64)
-        if states.ndim != 2 or states.shape[1] != len(self.columns):
-            raise ValueError(
-                f"sapien-indoor: states must be [B, {len(self.columns)}] over {list(self.columns)}, "
-                f"got shape {states.shape}"
-            )
         if self._scene is None:
             raise RuntimeError("sapien-indoor: observe() after close()")
-        pose = states[:, [self._ix, self._iy, self._ih]]
-        if not np.all(np.isfinite(pose)):
-            raise ValueError("sapien-indoor: pose states must be finite")
+        pose = pose_of("sapien-indoor", states, self.columns, [self._ix, self._iy, self._ih])
         try:
             return self._scene.render(pose[:, 0], pose[:, 1], pose[:, 2] * self._heading_scale)
         except RuntimeError as e:

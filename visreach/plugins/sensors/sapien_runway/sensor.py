@@ -11,7 +11,7 @@ from visreach import __version__
 from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
 
-from ..sapien_common import is_no_device, no_device_error
+from ..sapien_common import is_no_device, no_device_error, pose_of
 from .config import RunwaySensorConfig
 
 # Bump when the scene, its lighting or the image pipeline changes what a state renders to: the
@@ -61,23 +61,14 @@ class RunwaySensor(Sensor):
         return (self.config.camera.height, self.config.camera.width, 3)
 
     def observe(self, states: np.ndarray) -> np.ndarray:
-        states = np.asarray(states, dtype=np.float64)
-        if states.ndim == 1 and len(self.columns) == 1:
-            states = states[:, None]
-        if states.ndim != 2 or states.shape[1] != len(self.columns):
-            raise ValueError(
-                f"sapien-runway: states must be [B, {len(self.columns)}] over {list(self.columns)}, "
-                f"got shape {states.shape}"
-            )
         if self._scene is None:
             raise RuntimeError("sapien-runway: observe() after close()")
-        if not np.all(np.isfinite(states[:, [self._ix, self._iy, self._ih]])):
-            raise ValueError("sapien-runway: pose states must be finite")
+        pose = pose_of("sapien-runway", states, self.columns, [self._ix, self._iy, self._ih])
         return _render(
             self._scene,
-            states[:, self._ix],
-            states[:, self._iy],
-            states[:, self._ih] * self._heading_scale,
+            pose[:, 0],
+            pose[:, 1],
+            pose[:, 2] * self._heading_scale,
         )
 
     def close(self) -> None:
