@@ -87,6 +87,13 @@ def test_forbidden_constructs_are_user_errors(text, fragment):
     assert repr(text) in str(info.value) or text in str(info.value)
 
 
+def test_min_of_nothing_is_a_user_error():
+    # Found by hypothesis: min() as a set went looking for its first condition.
+    for text in ("min()", "max()"):
+        with pytest.raises(ExpressionError):
+            BatchFunction([text], ["a"], condition=True)
+
+
 def test_a_set_must_be_a_condition():
     with pytest.raises(ExpressionError, match="must be a condition"):
         BatchFunction(["a + 1"], ["a"], condition=True)

@@ -192,7 +192,7 @@ class _Translator:
             return -self.level(node.operand)
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("min", "max"):
             # min/max of conditions is their union/intersection; of numbers it is arithmetic.
-            if all(isinstance(a, (ast.Compare, ast.BoolOp)) for a in node.args):
+            if node.args and all(isinstance(a, (ast.Compare, ast.BoolOp)) for a in node.args):
                 parts = [self.level(a) for a in node.args]
                 return _fold(ca.fmin if node.func.id == "min" else ca.fmax, parts)
         if isinstance(node, (ast.Constant, ast.Name, ast.BinOp, ast.Call, ast.UnaryOp)):
