@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from visreach.core.cli import main
+from visreach.cli.main import main
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 IDEAL = (SPECS / "taxinet-ideal.yaml").read_text()

@@ -15,7 +15,7 @@ SPECS = Path(__file__).resolve().parents[2] / "specs"
 
 def run(*args, cwd=None, env=None):
     full_env = dict(os.environ, **(env or {}))
-    return subprocess.run([sys.executable, "-m", "visreach.core.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "visreach.cli.main", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd, env=full_env, timeout=600)
 
 

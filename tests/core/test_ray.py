@@ -18,8 +18,8 @@ def test_ray_field_is_identical_to_the_local_one(tmp_path):
                  "analysis.batch_size=300"]
     loaded = load_spec(SPECS / "taxinet-ideal.yaml", overrides)
     logs = []
-    (local,) = verify(loaded, tmp_path / "local", workers=1, log=logs.append, report=False)
-    (remote,) = verify(loaded, tmp_path / "ray", log=logs.append, report=False,
+    (local,) = verify(loaded, tmp_path / "local", workers=1, log=logs.append)
+    (remote,) = verify(loaded, tmp_path / "ray", log=logs.append,
                        executor=Executor("ray", workers=2))
     assert any("on Ray" in m for m in logs)
     np.testing.assert_array_equal(local.sampled["field"], remote.sampled["field"])

@@ -108,7 +108,7 @@ def test_cli_lists_third_party_plugins(site):
     install_plugin(site, "vr_cli", "clidemo", "cli-sensor", "1.2")
     env = dict(os.environ, PYTHONPATH=str(site))
     env.pop("VISREACH_PLUGINS", None)
-    out = subprocess.run([sys.executable, "-m", "visreach.core.cli", "plugins", "--json"], env=env,
+    out = subprocess.run([sys.executable, "-m", "visreach.cli.main", "plugins", "--json"], env=env,
                          capture_output=True, text=True, check=True).stdout
     rows = {(r["kind"], r["name"]): r for r in json.loads(out)["plugins"]}
     assert rows[("sensor", "cli-sensor")]["version"] == "1.2"

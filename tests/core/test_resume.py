@@ -31,7 +31,7 @@ analysis: {type: brt, horizon: 2.0, batch_size: 256, solver: {type: levelset, co
 
 
 def start(spec: Path, out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "visreach.core.cli", "verify", str(spec), "--out", str(out),
+    return subprocess.Popen([sys.executable, "-m", "visreach.cli.main", "verify", str(spec), "--out", str(out),
                              "--workers", "1", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -108,7 +108,7 @@ def test_a_second_run_on_the_same_folder_is_refused(tmp_path, reference):
     out = tmp_path / "out"
     first = start(spec, out)
     assert wait_until(lambda: (out / ".lock").exists() and done_batches(out)[0] >= 1)
-    second = subprocess.run([sys.executable, "-m", "visreach.core.cli", "verify", str(spec), "--out", str(out)],
+    second = subprocess.run([sys.executable, "-m", "visreach.cli.main", "verify", str(spec), "--out", str(out)],
                             capture_output=True, text=True, timeout=120)
     first.kill()
     first.wait()

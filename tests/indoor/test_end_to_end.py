@@ -49,7 +49,7 @@ def small_spec(tmp_path, layout, obstacles=None):
 def test_small_brat_with_the_real_sensor_and_network(tmp_path, layout, sensor):
     # `sensor` keeps a scene alive, so the engine's own sensor reuses the compiled shaders
     loaded = load_spec(small_spec(tmp_path, layout), registry=registry())
-    (result,) = verify(loaded, tmp_path / "run", workers=1, log=lambda m: None, report=False)
+    (result,) = verify(loaded, tmp_path / "run", workers=1, log=lambda m: None)
     grid = result.variant.grid
     assert grid.shape == (11, 11, 5, 3, 3)
     X = np.meshgrid(*[a.nodes for a in grid.axes], indexing="ij")
@@ -84,8 +84,7 @@ def test_the_ideal_reference_runs_end_to_end(tmp_path, layout):
     spec["variants"] = shipped
     path = tmp_path / "with-ideal.yaml"
     path.write_text(yaml.safe_dump(spec, sort_keys=False))
-    (result,) = verify(load_spec(path), tmp_path / "run", workers=1, variants=["ideal"], log=lambda m: None,
-                       report=False)
+    (result,) = verify(load_spec(path), tmp_path / "run", workers=1, variants=["ideal"], log=lambda m: None)
     X = np.meshgrid(*[a.nodes for a in result.variant.grid.axes], indexing="ij")
     in_goal = (X[0] - 11.0) ** 2 + (X[1] - 9.5) ** 2 <= 0.3 ** 2
     sd = layout.signed_distance(np.stack([X[0].ravel(), X[1].ravel()], 1)).reshape(in_goal.shape)

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from visreach.core.engine import verify
+from visreach.api import verify
 from visreach.core.loader import load_spec
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
@@ -46,5 +46,5 @@ def weak_run(weak_spec, tmp_path_factory):
 def ideal_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("ideal-run")
     loaded = load_spec(SPECS / "taxinet-ideal.yaml", OTHER_GRID)
-    results = verify(loaded, out, workers=1, log=quiet, report=False)
+    results = verify(loaded, out, workers=1, log=quiet)
     return loaded, results, out

@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 import pytest
 
-from visreach.core.cli import main
+from visreach.cli.main import main
 
 from pathlib import Path
 

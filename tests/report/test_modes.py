@@ -3,7 +3,7 @@
 import numpy as np
 
 from visreach.core.grid import Axis, Grid
-from visreach.core.report.modes import cluster_images, connected_modes, label_periodic
+from visreach.analysis.modes import cluster_images, connected_modes, label_periodic
 
 
 def grid2(periodic_y: bool, nx: int = 20, ny: int = 12) -> Grid:

@@ -7,7 +7,7 @@ import re
 import numpy as np
 
 from visreach.core.grid import Axis, Grid
-from visreach.core.report.data import VariantData, estimate_map, from_h5
+from visreach.analysis.data import VariantData, estimate_map, from_h5
 
 
 def test_report_files_and_json(weak_run):
@@ -69,7 +69,7 @@ def test_results_h5_round_trip(weak_run):
 
 
 def test_failure_sets_of_three_variants():
-    from visreach.core.report.analysis import failure_sets
+    from visreach.analysis.failures import failure_sets
 
     grid = Grid((Axis("px", 0, 9, 10, unit="m"), Axis("theta", 0, 9, 10, unit="deg")))
     z = np.zeros((10, 10))
@@ -89,7 +89,7 @@ def test_failure_sets_of_three_variants():
 
 
 def test_error_maps_measure_estimate_minus_truth():
-    from visreach.core.report.plots import error_maps
+    from visreach.report.plots import error_maps
 
     grid = Grid((Axis("px", -2, 2, 5, unit="m"), Axis("py", 0, 4, 5, unit="m"), Axis("theta", -4, 4, 9, unit="deg")))
     px, py, th = np.meshgrid(*grid.coordinates, indexing="ij")

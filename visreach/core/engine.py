@@ -153,8 +153,9 @@ def solve_variant(variant: Variant, sampled: dict, reporter: Reporter) -> tuple[
 
 
 def verify(loaded: LoadedSpec, out: Path, workers: int | None = None, variants: list[str] | None = None,
-           reporter: Reporter | None = None, log: Log = print, report: bool = True,
+           reporter: Reporter | None = None, log: Log = print,
            executor: Executor | None = None) -> list[VariantResult]:
+    """Sample, solve and write results.h5 and summary.json; figures and the report are applications'."""
     from .results import write_results
 
     reporter = reporter or Reporter(enabled=False)
@@ -176,16 +177,4 @@ def verify(loaded: LoadedSpec, out: Path, workers: int | None = None, variants: 
             f"in {t2 - t1:.1f} s; sampling {t1 - t0:.1f} s")
         results.append(result)
     write_results(loaded, results, out)
-    if report:
-        _write_report(loaded, results, out, log)
     return results
-
-
-def _write_report(loaded: LoadedSpec, results: list[VariantResult], out: Path, log: Log) -> None:
-    try:
-        from .report.write import write_report
-    except ModuleNotFoundError as exc:  # the report package is optional while it is being built
-        if exc.name != "visreach.core.report.write":
-            raise
-        return
-    write_report(loaded, results, out, log=log)

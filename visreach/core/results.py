@@ -1,4 +1,4 @@
-"""The run's outputs: results.h5 (documented in docs/results.md), summary.json and slice figures.
+"""The run's outputs: results.h5 (documented in docs/results.md) and summary.json.
 
 Every file is written under a temporary name and renamed into place, so a half-written output is
 never left under its final name.
@@ -31,9 +31,6 @@ def write_results(loaded: LoadedSpec, results: list, out: Path) -> None:
     tmp = atomic_path(out / "summary.json")
     tmp.write_text(json.dumps(summary, indent=2) + "\n")
     tmp.replace(out / "summary.json")
-    from .figures import slice_figures
-
-    slice_figures(loaded, results, out / "slices")
 
 
 def _write_h5(loaded: LoadedSpec, results: list, path: Path) -> None:

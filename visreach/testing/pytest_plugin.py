@@ -43,7 +43,7 @@ def visreach_system():
 def visreach_cli():
     def run(*args: str, plugins: str | None = None, cwd=None, timeout: float = 900):
         exe = Path(sys.executable).with_name("visreach")
-        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "visreach.core.cli"]
+        cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "visreach.cli.main"]
         env = dict(os.environ)
         if plugins is not None:
             env["VISREACH_PLUGINS"] = plugins

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from ..grid import Grid
+from ..core.grid import Grid
 
 
 @dataclass

@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ... import __version__
-from ..figures import axis_label
-from ..progress import Reporter
+from .. import __version__
+from .figures import axis_label
+from ..core.progress import Reporter
 from . import html as H
 from . import plots
-from .analysis import Loops, failure_sets, find_modes, image_grouping, simulate_representatives
-from .data import IDEAL, VariantData, estimate_map, from_h5, from_results
-from .trajectories import topdown_axes
+from ..analysis.failures import Loops, failure_sets, find_modes, image_grouping, simulate_representatives
+from ..analysis.data import IDEAL, VariantData, estimate_map, from_h5, from_results
+from ..analysis.trajectories import topdown_axes
 
 REPORT_VERSION = 1
 
@@ -212,7 +212,7 @@ def _spec_name(loaded, out: Path) -> str:
 
 
 def _plane(d: VariantData, axes, at) -> np.ndarray:
-    from ..figures import slice_of
+    from .figures import slice_of
 
     return slice_of(d.tube, d.grid, axes, at)
 

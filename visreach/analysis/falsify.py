@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UserError
-from .analysis import failure_sets, find_modes
+from ..core.errors import UserError
+from .failures import failure_sets, find_modes
 from .data import from_h5
 from .trajectories import DEFAULT_DT, open_loop
 
@@ -50,7 +50,7 @@ def falsify(loaded, variant_name: str, budget: int, seed: int = 0, dt: float = D
     records = []
     rendered = 0
     t_all = time.perf_counter()
-    from ..progress import Reporter
+    from ..core.progress import Reporter
 
     reporter = reporter or Reporter(enabled=False)
     try:

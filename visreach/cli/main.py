@@ -11,7 +11,7 @@ from pathlib import Path
 import click
 
 from .. import __version__
-from .errors import UserError
+from ..core.errors import UserError
 
 
 def parse_state(text: str, names: tuple[str, ...], option: str = "--at") -> dict[str, float]:
@@ -35,7 +35,7 @@ def parse_state(text: str, names: tuple[str, ...], option: str = "--at") -> dict
 
 
 def _load(spec: str, overrides: tuple[str, ...]):
-    from .loader import load_spec
+    from ..core.loader import load_spec
 
     return load_spec(Path(spec), overrides)
 
@@ -63,9 +63,10 @@ set_option = click.option("--set", "overrides", multiple=True, metavar="KEY=VALU
 @click.option("--gpus-per-worker", type=click.FloatRange(0), default=0.0, help="GPUs each Ray worker asks for.")
 def verify(spec, out, overrides, workers, variants, quiet, executor, address, gpus_per_worker):
     """Sample the closed-loop field, solve the reachability problem and write the results."""
-    from .engine import Executor, verify as run_verify
-    from .lock import RunLock
-    from .progress import Reporter
+    from ..api import verify as run_verify
+    from ..core.engine import Executor
+    from ..core.lock import RunLock
+    from ..core.progress import Reporter
 
     loaded = _load(spec, overrides)
     unknown = [v for v in variants if v not in loaded.variants]
@@ -103,7 +104,7 @@ def validate(spec, overrides):
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
 def plugins(as_json):
     """List every registered plugin: kind, name, where it comes from, version."""
-    from .registry import SINGULAR, get_registry
+    from ..core.registry import SINGULAR, get_registry
 
     registry = get_registry()
     rows = [{"kind": SINGULAR[r.kind], "name": r.name, "source": r.source, "version": r.version, "class": r.qualname}
@@ -127,7 +128,7 @@ def plugins(as_json):
 @click.option("--out", type=click.Path(dir_okay=False), help="Write to this file instead of standard output.")
 def schema(out):
     """Print the JSON Schema of the spec, plugin configs included (for YAML editors)."""
-    from .schema import spec_schema
+    from ..core.schema import spec_schema
 
     text = json.dumps(spec_schema(), indent=2)
     if out:
@@ -182,7 +183,7 @@ def _attach_commands() -> None:
                 raise
 
 
-COMMAND_MODULES = ("visreach.core.report.commands",)
+COMMAND_MODULES = ("visreach.cli.analysis_commands",)
 
 
 def main(argv: list[str] | None = None) -> None:

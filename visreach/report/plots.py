@@ -10,7 +10,7 @@ import io
 
 import numpy as np
 
-from ..figures import HATCHES, PALETTE, axis_label, slice_of
+from .figures import HATCHES, PALETTE, axis_label, slice_of
 
 FAILURE_GREY = "#d9d9d9"
 IDEAL_GREY = "#7f7f7f"

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..simulate import ClosedLoop
+from ..core.simulate import ClosedLoop
 
 DEFAULT_DT = 0.1  # one camera frame per 0.1 s, the control held in between
 

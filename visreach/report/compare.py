@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UserError
+from ..core.errors import UserError
 from . import html as H
 from . import plots
-from .analysis import on_grid
-from .data import VariantData, from_h5
-from .modes import connected_modes
+from ..analysis.failures import on_grid
+from ..analysis.data import VariantData, from_h5
+from ..analysis.modes import connected_modes
 
 
 def pick(datas: dict[str, VariantData], name: str | None, run: Path) -> VariantData:

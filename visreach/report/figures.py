@@ -81,6 +81,6 @@ def slice_figures(loaded, results: list, folder: Path) -> list[Path]:
 
 
 def _default_slice(grid):
-    from .spec import SliceSpec
+    from ..core.spec import SliceSpec
 
     return SliceSpec(axes=(grid.names[0], grid.names[1]))

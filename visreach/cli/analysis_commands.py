@@ -9,14 +9,14 @@ from pathlib import Path
 
 import click
 
-from ..errors import UserError
+from ..core.errors import UserError
 
 set_option = click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
                           help="Override a spec value, e.g. --set system.states.px.points=21 (repeatable).")
 
 
 def _load(spec: str, overrides):
-    from ..loader import load_spec
+    from ..core.loader import load_spec
 
     if not Path(spec).exists():
         raise UserError(f"{spec}: no such spec file")
@@ -41,7 +41,7 @@ def _variant(loaded, name: str | None):
 
 
 def _reporter(quiet: bool = False):
-    from ..progress import Reporter
+    from ..core.progress import Reporter
 
     return Reporter(enabled=not quiet and sys.stderr.isatty())
 
@@ -68,12 +68,12 @@ def simulate(spec, start, variant, out, as_json, horizon, dt, masks, blends, run
     """One closed-loop rollout with the real sensor and policy; the images seen along it."""
     import numpy as np
 
-    from ..cli import parse_state
-    from . import plots
-    from .perturb import Perturbation, parse_blend, parse_mask
-    from .trajectories import simulate as run_sim
-    from .trajectories import topdown_axes
-    from .write import _atomic_write
+    from .main import parse_state
+    from ..report import plots
+    from ..analysis.perturb import Perturbation, parse_blend, parse_mask
+    from ..analysis.trajectories import simulate as run_sim
+    from ..analysis.trajectories import topdown_axes
+    from ..report.write import _atomic_write
 
     loaded = _load(spec, overrides)
     v = _variant(loaded, variant)
@@ -82,7 +82,7 @@ def simulate(spec, start, variant, out, as_json, horizon, dt, masks, blends, run
     blend_specs = [parse_blend(b, loaded.variants) for b in blends]
     run_data = None
     if run:
-        from .data import from_h5
+        from ..analysis.data import from_h5
 
         datas = from_h5(Path(run), loaded)
         if v.name not in datas:
@@ -121,7 +121,7 @@ def simulate(spec, start, variant, out, as_json, horizon, dt, masks, blends, run
     grid = v.grid
     label = v.name + (" (perturbed)" if perturb else "")
     td = topdown_axes(v, grid)
-    from ..engine import level_functions
+    from ..core.engine import level_functions
 
     target, obstacle = level_functions(v, grid)
     outcome = f"fails at t={traj.failure_time:.1f} s" if traj.failed else "stays safe"
@@ -167,7 +167,7 @@ def simulate(spec, start, variant, out, as_json, horizon, dt, masks, blends, run
               help="A plane to draw, e.g. px,theta@py=110 (repeatable; default: 3 planes).")
 def compare(run_a, run_b, out, variant_a, variant_b, slices):
     """Overlay and difference of two finished runs (their results.h5)."""
-    from .compare import compare_runs
+    from ..report.compare import compare_runs
 
     a, b = Path(run_a), Path(run_b)
     for r in (a, b):
@@ -191,7 +191,7 @@ def compare(run_a, run_b, out, variant_a, variant_b, slices):
 @set_option
 def falsify(spec, budget, variant, seed, out, run, dt, no_report, quiet, overrides):
     """Random forward simulations with the real sensor and policy: the baseline to compare with."""
-    from .falsify import check_run, falsify as run_falsify, write_falsify
+    from ..analysis.falsify import check_run, falsify as run_falsify, write_falsify
 
     loaded = _load(spec, overrides)
     out_dir = Path(out) if out else Path("runs") / loaded.name
@@ -209,7 +209,7 @@ def falsify(spec, budget, variant, seed, out, run, dt, no_report, quiet, overrid
             click.echo(f"  {key}: not found ({hit['rollouts_started_inside']} rollouts started inside, "
                        f"{hit['cells']} cells)")
     if run_dir is not None and not no_report and run_dir.resolve() == out_dir.resolve():
-        from .write import write_report_from_run
+        from ..report.write import write_report_from_run
 
         write_report_from_run(loaded, out_dir, log=click.echo)
 
@@ -221,7 +221,7 @@ def falsify(spec, budget, variant, seed, out, run, dt, no_report, quiet, overrid
 @set_option
 def report(spec, run, no_simulate, overrides):
     """(Re)build DIR/report.html and report.json from a finished run."""
-    from .write import write_report_from_run
+    from ..report.write import write_report_from_run
 
     run_dir = Path(run) if run else Path("runs") / _load(spec, overrides).name
     if not (run_dir / "results.h5").exists():

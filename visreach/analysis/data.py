@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UserError
-from ..grid import Axis, Grid
+from ..core.errors import UserError
+from ..core.grid import Axis, Grid
 
 IDEAL = "ideal"
 

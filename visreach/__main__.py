@@ -1,0 +1,5 @@
+"""`python -m visreach`: the command line."""
+
+from .cli.main import main
+
+main()

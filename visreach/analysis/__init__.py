@@ -1,0 +1,1 @@
+"""Analyses of finished runs: failure sets, modes, confirmation rollouts, falsification."""

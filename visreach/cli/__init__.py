@@ -1,0 +1,1 @@
+"""The `visreach` command line: every command, one spec-loading and --set path."""

@@ -1,1 +1,0 @@
-"""The failure report: what fails, why, what the camera saw, how the failures cluster."""
