@@ -102,3 +102,15 @@ def test_render_state_sensor_reports_the_observation(tmp_path):
     assert "[1.0, 110.0, -3.0]" in r.stdout
     r = run("render", SPECS / "taxinet-ideal.yaml", "--at", "px=1,theta=-3", cwd=tmp_path)
     assert r.returncode == 1 and "give a value for py" in r.stderr
+
+
+def test_listing_plugins_and_validating_import_no_heavy_package():
+    """Start-up stays fast: registration and validating a state-only spec import neither torch, SAPIEN nor matplotlib."""
+    code = ("import sys; from visreach.cli.main import main\n"
+            "for argv in (['plugins'], ['validate', sys.argv[1]]):\n"
+            "    try: main(argv)\n"
+            "    except SystemExit as exc: assert not exc.code, exc.code\n"
+            "print(sorted(m for m in ('torch', 'sapien', 'matplotlib') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code, str(SPECS / "taxinet-ideal.yaml")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]"

@@ -114,3 +114,31 @@ def test_cli_lists_third_party_plugins(site):
     assert rows[("sensor", "cli-sensor")]["version"] == "1.2"
     assert "vr-cli" in rows[("sensor", "cli-sensor")]["source"]
     assert rows[("solver", "levelset")]["source"] == "visreach (built-in)"
+
+
+def test_deferred_plugins_load_the_class_they_name():
+    """Every built-in registered by import path imports to a plugin class of that kind and name."""
+    from visreach.core.registry import Deferred
+
+    registry = build_registry(entry_points=False)
+    deferred = [r for r in registry if isinstance(r.target, Deferred)]
+    assert {r.name for r in deferred} >= {"torch-estimator", "tiny-taxinet", "waypoint-nav", "expert-waypoint"}
+    for r in deferred:
+        assert r.cls.name == r.name and r.qualname == f"{r.cls.__module__}.{r.cls.__qualname__}"
+
+
+def test_a_deferred_plugin_whose_package_is_missing_is_a_user_error(tmp_path, monkeypatch):
+    from visreach.core.registry import Deferred, Registry
+
+    registry = Registry()
+    registry.add("sensors", Deferred("ghost", "visreach_no_such_package.sensor:Ghost"), "test", "0")
+    with pytest.raises(UserError, match="needs the Python package 'visreach_no_such_package'"):
+        registry.get("sensors", "ghost").cls
+
+
+def test_an_unknown_visreach_plugins_entry_is_named(monkeypatch):
+    monkeypatch.setenv("VISREACH_PLUGINS", "visreach-demo-typo")
+    registry = build_registry()
+    assert any("VISREACH_PLUGINS names 'visreach-demo-typo'" in b for b in registry.broken)
+    with pytest.raises(UserError, match="visreach-demo-typo"):
+        registry.get("sensors", "demo")

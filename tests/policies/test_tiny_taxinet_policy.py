@@ -11,7 +11,8 @@ from pydantic import ValidationError
 from visreach.core.contracts import Action, System
 from visreach.core.errors import UserError
 from visreach.plugins.policies import tiny_taxinet
-from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy, preprocess
+from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy
+from visreach.plugins.policies.tiny_taxinet.preprocess import preprocess
 
 
 
@@ -230,7 +231,7 @@ def test_controls_follow_system_order(tmp_path, net):
 def test_registered_by_hookimpl():
     got = []
     tiny_taxinet.register_policies(got.append)
-    assert got == [TinyTaxiNetPolicy] and TinyTaxiNetPolicy.name == "tiny-taxinet"
+    assert [d.load() for d in got] == [TinyTaxiNetPolicy] and got[0].name == TinyTaxiNetPolicy.name == "tiny-taxinet"
     assert hasattr(tiny_taxinet.register_policies, "visreach_impl")
 
 

@@ -107,7 +107,7 @@ def plugins(as_json):
     from ..core.registry import SINGULAR, get_registry
 
     registry = get_registry()
-    rows = [{"kind": SINGULAR[r.kind], "name": r.name, "source": r.source, "version": r.version, "class": r.qualname}
+    rows = [{"kind": SINGULAR[r.kind], "name": r.name, "source": r.source, "version": r.listed_version, "class": r.qualname}
             for r in registry]
     if as_json:
         click.echo(json.dumps({"plugins": rows, "broken": registry.broken}, indent=2))

@@ -4,6 +4,10 @@ Built-ins go through the same hooks as third-party plugins. VISREACH_PLUGINS (co
 entry-point names; empty for none) limits which third-party plugins load, and
 VISREACH_DISABLE_PLUGINS names ones to skip; the test suite sets VISREACH_PLUGINS so that whatever
 is installed on a machine does not leak into it.
+
+A hook may register a `Deferred` ("name", "module:Class") instead of a class, so that listing
+plugins and validating a spec do not import a plugin's heavy dependencies (torch, SAPIEN): its
+module is imported the first time the class is needed.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ import importlib.metadata as metadata
 import inspect
 import os
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import pluggy
 
@@ -28,17 +32,70 @@ HOOKS = {kind: f"register_{kind}" for kind in KINDS}
 SINGULAR = {"dynamics": "dynamics", "sensors": "sensor", "policies": "policy", "solvers": "solver"}
 
 
+# What a missing import means for the user: the extra that installs it.
+EXTRAS = {"sapien": "pip install 'visreach[render]'", "onnxruntime": "pip install 'visreach[onnx]'",
+          "torch": "pip install torch"}
+
+
+@dataclass(frozen=True)
+class Deferred:
+    """A plugin registered by name and import path ("package.module:Class"), imported when first used."""
+
+    name: str
+    target: str
+
+    def load(self) -> type:
+        module, _, attr = self.target.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+
 @dataclass(frozen=True)
 class Registration:
     kind: str
     name: str
-    cls: type[Plugin]
+    target: type[Plugin] | Deferred
     source: str
-    version: str
+    package_version: str
+
+    @cached_property
+    def version(self) -> str:
+        """The plugin's own version where it declares one, else its package's (part of a field's identity)."""
+        return getattr(self.cls, "version", None) or self.package_version
+
+    @property
+    def listed_version(self) -> str:
+        """The version without importing a deferred plugin (its package's until it is loaded)."""
+        if isinstance(self.target, Deferred) and "cls" not in self.__dict__:
+            return self.package_version
+        return self.version
+
+    @cached_property
+    def cls(self) -> type[Plugin]:
+        if not isinstance(self.target, Deferred):
+            return self.target
+        try:
+            cls = self.target.load()
+        except ModuleNotFoundError as exc:
+            hint = EXTRAS.get((exc.name or "").split(".")[0], f"pip install {exc.name}")
+            raise UserError(f"the {SINGULAR[self.kind]} plugin {self.name!r} needs the Python package "
+                            f"{exc.name!r}, which is not installed ({hint})") from None
+        _check_class(self.kind, cls)
+        if cls.name != self.name:
+            raise UserError(f"the {SINGULAR[self.kind]} plugin {self.name!r} (from {self.source}) points at "
+                            f"{self.target.target}, whose name is {cls.name!r}")
+        return cls
 
     @property
     def qualname(self) -> str:
-        return f"{self.cls.__module__}.{self.cls.__qualname__}"
+        if isinstance(self.target, Deferred):
+            return self.target.target.replace(":", ".")
+        return f"{self.target.__module__}.{self.target.__qualname__}"
+
+
+def _check_class(kind: str, cls: object) -> None:
+    base = KINDS[kind]
+    if not (inspect.isclass(cls) and issubclass(cls, base)):
+        raise TypeError(f"register_{kind} must be given subclasses of {base.__name__}, got {cls!r}")
 
 
 @dataclass
@@ -51,7 +108,8 @@ class Registry:
             return self.plugins[(kind, name)]
         except KeyError:
             known = ", ".join(self.names(kind)) or "none"
-            raise UserError(f"no {SINGULAR[kind]} plugin named {name!r} (registered: {known})") from None
+            notes = "".join(f"; {b}" for b in self.broken)
+            raise UserError(f"no {SINGULAR[kind]} plugin named {name!r} (registered: {known}){notes}") from None
 
     def names(self, kind: str) -> list[str]:
         return sorted(n for k, n in self.plugins if k == kind)
@@ -60,29 +118,43 @@ class Registry:
         return iter(sorted(self.plugins.values(), key=lambda r: (r.kind, r.name)))
 
     def add(self, kind: str, cls: object, source: str, version: str) -> None:
-        base = KINDS[kind]
-        if not (inspect.isclass(cls) and issubclass(cls, base)):
-            raise TypeError(f"register_{kind} must be given subclasses of {base.__name__}, got {cls!r}")
+        if not isinstance(cls, Deferred):
+            _check_class(kind, cls)
         name = getattr(cls, "name", None)
         if not isinstance(name, str) or not name:
-            raise TypeError(f"{cls.__qualname__} has no `name`")
+            raise TypeError(f"{getattr(cls, '__qualname__', cls)!r} has no `name`")
         key = (kind, name)
+        registration = Registration(kind, name, cls, source, version)
         if key in self.plugins:
             first = self.plugins[key]
             raise UserError(
                 f"two {kind} plugins are named {name!r}: {first.qualname} (from {first.source}) and "
-                f"{cls.__module__}.{cls.__qualname__} (from {source}); uninstall or disable one "
+                f"{registration.qualname} (from {source}); uninstall or disable one "
                 "(VISREACH_DISABLE_PLUGINS=NAME)"
             )
-        self.plugins[key] = Registration(kind, name, cls, source, getattr(cls, "version", None) or version)
+        self.plugins[key] = registration
+
+
+def _names(variable: str) -> set[str] | None:
+    value = os.environ.get(variable)
+    return None if value is None else {s.strip() for s in value.split(",") if s.strip()}
 
 
 def _wanted(entry_point_name: str) -> bool:
-    allow = os.environ.get("VISREACH_PLUGINS")
-    if allow is not None and entry_point_name not in {s.strip() for s in allow.split(",") if s.strip()}:
+    allow = _names("VISREACH_PLUGINS")
+    if allow is not None and entry_point_name not in allow:
         return False
-    deny = {s.strip() for s in os.environ.get("VISREACH_DISABLE_PLUGINS", "").split(",") if s.strip()}
-    return entry_point_name not in deny
+    return entry_point_name not in (_names("VISREACH_DISABLE_PLUGINS") or set())
+
+
+def _unknown_entries(installed: set[str]) -> list[str]:
+    """A typo or a package name in VISREACH_PLUGINS / VISREACH_DISABLE_PLUGINS would otherwise load nothing silently."""
+    notes = []
+    for variable in ("VISREACH_PLUGINS", "VISREACH_DISABLE_PLUGINS"):
+        for name in sorted((_names(variable) or set()) - installed):
+            notes.append(f"{variable} names {name!r}, which is no installed plugin entry point "
+                         f"(installed: {', '.join(sorted(installed)) or 'none'})")
+    return notes
 
 
 def build_registry(entry_points: bool = True, builtins: tuple[str, ...] = BUILTINS) -> Registry:
@@ -94,7 +166,9 @@ def build_registry(entry_points: bool = True, builtins: tuple[str, ...] = BUILTI
         pm.register(importlib.import_module(module_name), name=module_name)
         sources[module_name] = ("visreach (built-in)", __version__)
     if entry_points:
-        for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        found = list(metadata.entry_points(group=ENTRY_POINT_GROUP))
+        registry.broken.extend(_unknown_entries({ep.name for ep in found}))
+        for ep in found:
             if not _wanted(ep.name):
                 continue
             dist = ep.dist.name if ep.dist else ep.value

@@ -9,7 +9,7 @@ BUILTINS = (
     "visreach.plugins.sensors.sapien_runway",
     "visreach.plugins.sensors.sapien_indoor",
     "visreach.plugins.policies.state_feedback",
-    "visreach.plugins.policies.estimator",
+    "visreach.plugins.policies",
     "visreach.plugins.policies.tiny_taxinet",
     "visreach.plugins.policies.waypoint_nav",
     "visreach.plugins.solvers.levelset",

@@ -1,19 +1,29 @@
 """TinyTaxiNet, the TaxiNet case study's network: preprocessing, architecture, policy and training.
 
-Registers the `tiny-taxinet` policy. Retrain the shipped weights with
+Registers the `tiny-taxinet` policy by import path, so that registration does not import torch.
+Retrain the shipped weights with
 `python -m visreach.plugins.policies.tiny_taxinet.train --out specs/models/tiny_taxinet.pt`.
 """
 
-from visreach.core.hookspecs import hookimpl
+import importlib
 
-from .network import TinyTaxiNet
-from .policy import TinyTaxiNetConfig, TinyTaxiNetPolicy
-from .preprocess import preprocess
+from visreach.core.hookspecs import hookimpl
+from visreach.core.registry import Deferred
+
+# The preprocessing function is imported from `.preprocess` itself: a lazy name equal to its
+# submodule's would be replaced by the submodule as soon as anything imports it.
+_EXPORTS = {"TinyTaxiNet": ".network", "TinyTaxiNetConfig": ".policy", "TinyTaxiNetPolicy": ".policy"}
 
 
 @hookimpl
 def register_policies(register):
-    register(TinyTaxiNetPolicy)
+    register(Deferred("tiny-taxinet", f"{__name__}.policy:TinyTaxiNetPolicy"))
 
 
-__all__ = ["TinyTaxiNet", "TinyTaxiNetConfig", "TinyTaxiNetPolicy", "preprocess", "register_policies"]
+def __getattr__(name):  # the names below, imported on first use (they import torch)
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = [*_EXPORTS, "register_policies"]

@@ -2,21 +2,30 @@
 (`network.py`), a third-order spline planner (`spline.py`), the map-aware expert that labels the
 training data (`expert.py`) and the training command (`train.py`).
 
-Registers the `waypoint-nav` policy and `expert-waypoint`, its ideal reference. Retrain the shipped weights with
+Registers the `waypoint-nav` policy and `expert-waypoint`, its ideal reference, by import path, so
+that registration does not import torch. Retrain the shipped weights with
 `python -m visreach.plugins.policies.waypoint_nav.train --out specs/models/waypoint_nav.pt`.
 """
 
-from visreach.core.hookspecs import hookimpl
+import importlib
 
-from .expert_policy import ExpertWaypointPolicy
-from .network import WaypointNet
-from .policy import WaypointNavConfig, WaypointNavPolicy
+from visreach.core.hookspecs import hookimpl
+from visreach.core.registry import Deferred
+
+_EXPORTS = {"ExpertWaypointPolicy": ".expert_policy", "WaypointNet": ".network", "WaypointNavConfig": ".policy",
+            "WaypointNavPolicy": ".policy"}
 
 
 @hookimpl
 def register_policies(register):
-    register(WaypointNavPolicy)
-    register(ExpertWaypointPolicy)
+    register(Deferred("waypoint-nav", f"{__name__}.policy:WaypointNavPolicy"))
+    register(Deferred("expert-waypoint", f"{__name__}.expert_policy:ExpertWaypointPolicy"))
 
 
-__all__ = ["ExpertWaypointPolicy", "WaypointNet", "WaypointNavConfig", "WaypointNavPolicy", "register_policies"]
+def __getattr__(name):  # the names below, imported on first use (they import torch)
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = [*_EXPORTS, "register_policies"]
