@@ -43,7 +43,7 @@ policy:
     limits: {v_max: 0.6, omega_max: 1.1, t_min: 1.5, t_max: 6.0, control_dt: 0.1, a_max: 1.0, alpha_max: 2.0}
 
 goal: (x - 11.0)**2 + (y - 9.5)**2 <= 0.3**2
-obstacles: {layout: layouts/office.yaml, states: [x, y], inflate: 0.18}
+obstacles: {type: layout, config: {layout: layouts/office.yaml, states: [x, y], inflate: 0.18}}
 
 analysis:
   type: brat

@@ -52,7 +52,7 @@ def test_good_spec_and_its_variants(tmp_path):
     assert loaded.variants["weak"].policy.config.law == {"u": "-0.1 * x"}
     assert loaded.variants["nudged"].system.parameters == {"k": 3.0}
     assert base.solver.name == "levelset"
-    assert base.spec_dir if hasattr(base, "spec_dir") else loaded.spec_dir == tmp_path.resolve()
+    assert loaded.spec_dir == tmp_path.resolve() == base.system.spec_dir
 
 
 def test_shipped_specs_are_valid():

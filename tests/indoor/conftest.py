@@ -11,7 +11,7 @@ from indoor_helpers import LAYOUT, SPECS, make_system
 
 @pytest.fixture(scope="session")
 def layout():
-    from visreach.core.layout import load_layout
+    from visreach.worlds.layout import load_layout
 
     return load_layout(LAYOUT)
 

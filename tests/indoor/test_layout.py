@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from visreach.core.errors import UserError
-from visreach.core.layout import load_layout, parse_layout, rect_signed_distance
+from visreach.worlds.layout import load_layout, parse_layout, rect_signed_distance
 
 BASE = {"layout": 1, "bounds": [0, 0, 10, 8]}
 

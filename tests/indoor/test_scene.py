@@ -20,7 +20,7 @@ SOLID = {"wall", "glass-sill", "glass-frame", "cabinet", "column", "box", "sofa"
 def test_what_the_camera_sees_is_in_the_obstacle_set(sensor, layout):
     """Every surface the camera sees between the floor and the robot's height lies on an obstacle
     footprint; no visible floor lies inside a wall or other solid footprint."""
-    from visreach.core.layout import rect_signed_distance
+    from visreach.worlds.layout import rect_signed_distance
 
     solid = np.array([[r.cx, r.cy, r.hx, r.hy, r.yaw] for r in layout.footprints if r.kind in SOLID])
     n_obstacle = 0

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from visreach.core.contracts import Action, Dynamics, Policy, Sensor, Solver
+from visreach.core.contracts import Action, Dynamics, Policy, Sensor, SetSource, Solver
 from visreach.core.errors import UserError
 from visreach.core.problem import Solution
 
@@ -249,3 +249,12 @@ class RepeatedDiagnosticsPolicy(ConfigDiagnosticsPolicy):
     @classmethod
     def diagnostics_for(cls, config):
         return ("a", "a")
+
+
+class HalfPlane(SetSource):
+    """The set x0 <= 0 (a set source needs no file to be one)."""
+
+    name = "kit-half-plane"
+
+    def level(self, states):
+        return np.asarray(states, dtype=np.float64)[:, 0].copy()

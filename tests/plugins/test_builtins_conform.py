@@ -48,6 +48,7 @@ COVERED = {
     ("sensors", "sapien-indoor"): "test_sapien_indoor",
     ("policies", "waypoint-nav"): "test_waypoint_nav",
     ("policies", "expert-waypoint"): "test_expert_waypoint",
+    ("set_sources", "layout"): "test_layout_set_source",
 }
 
 
@@ -171,3 +172,37 @@ def test_expert_waypoint():
     config = {"layout": "layouts/office.yaml", "goal": [11.0, 9.5]}
     check_policy(ExpertWaypointPolicy, config, NAV, NAV_STATES, NAV_STATES[:, :3],
                  invalid=[{**config, "layout": "layouts/missing.yaml"}, {**config, "states": {"v": "speed"}}])
+
+
+def test_layout_set_source():
+    """The kit has no set-source checks yet: the same rules by hand (config, check, pickling,
+    registration, shape, determinism, batching, empty batch)."""
+    import pickle
+
+    from pydantic import ValidationError
+
+    from visreach.core.errors import UserError
+    from visreach.plugins.sets.layout import LayoutObstacles
+    from visreach.worlds.layout import load_layout
+
+    def config(**raw):
+        return LayoutObstacles.Config.model_validate(raw, context={"spec_dir": SPECS})
+
+    good = config(layout="layouts/office.yaml", inflate=0.18)
+    assert build_registry(entry_points=False).get("set_sources", "layout").cls is LayoutObstacles
+    with pytest.raises(ValidationError):
+        config(layout="layouts/office.yaml", unknown_key=1)
+    LayoutObstacles.check(good, NAV)
+    for bad in (config(layout="layouts/missing.yaml"), config(layout="layouts/office.yaml", states=["x", "q"])):
+        with pytest.raises(UserError):
+            LayoutObstacles.check(bad, NAV)
+    assert pickle.loads(pickle.dumps(good)) == good and pickle.loads(pickle.dumps(LayoutObstacles)) is LayoutObstacles
+    source = LayoutObstacles(good, NAV)
+    level = source.level(NAV_STATES)
+    assert level.shape == (len(NAV_STATES),) and level.dtype == np.float64
+    expected = load_layout(SPECS / "layouts" / "office.yaml").signed_distance(NAV_STATES[:, :2]) - 0.18
+    np.testing.assert_array_equal(level, expected)
+    np.testing.assert_array_equal(source.level(NAV_STATES), level)
+    np.testing.assert_array_equal(np.concatenate([source.level(NAV_STATES[:2]), source.level(NAV_STATES[2:])]), level)
+    assert source.level(NAV_STATES[:0]).shape == (0,)
+    source.close()

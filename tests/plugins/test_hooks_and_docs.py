@@ -21,7 +21,8 @@ DOC = ROOT / "docs" / "plugins.md"
 EXAMPLE = ROOT / "examples" / "visreach-pendulum"
 
 SPEC_HOOKS = sorted(n for n, f in vars(hookspecs).items() if callable(f) and hasattr(f, "visreach_spec"))
-SAMPLE = {"dynamics": S.GoodDynamics, "sensors": S.GoodSensor, "policies": S.GoodPolicy, "solvers": S.TargetSolver}
+SAMPLE = {"dynamics": S.GoodDynamics, "sensors": S.GoodSensor, "policies": S.GoodPolicy, "solvers": S.TargetSolver,
+          "set_sources": S.HalfPlane}
 
 
 def test_the_hookspecs_are_the_registry_s_hooks():
@@ -51,13 +52,13 @@ def test_every_hook_registers_a_class_of_its_kind(kind, monkeypatch):
     assert (reg.kind, reg.name, reg.cls) == (kind, SAMPLE[kind].name, SAMPLE[kind])
 
 
-def test_the_four_hooks_through_an_installed_entry_point(tmp_path, monkeypatch):
-    """A distribution as pip installs it, with one module implementing all four hooks."""
+def test_every_hook_through_an_installed_entry_point(tmp_path, monkeypatch):
+    """A distribution as pip installs it, with one module implementing every hook."""
     pkg = tmp_path / "vr_allhooks"
     pkg.mkdir()
     pkg.joinpath("__init__.py").write_text(
         "from visreach.core.hookspecs import hookimpl\n"
-        "from kit_samples import GoodDynamics, GoodPolicy, GoodSensor, TargetSolver\n"
+        "from kit_samples import GoodDynamics, GoodPolicy, GoodSensor, HalfPlane, TargetSolver\n"
         + "".join(f"@hookimpl\ndef {HOOKS[k]}(register):\n    register({SAMPLE[k].__name__})\n" for k in sorted(HOOKS))
     )
     dist = tmp_path / "vr_allhooks-1.0.dist-info"
@@ -66,7 +67,8 @@ def test_the_four_hooks_through_an_installed_entry_point(tmp_path, monkeypatch):
     dist.joinpath("entry_points.txt").write_text("[visreach]\nallhooks = vr_allhooks\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     for kind, cls in SAMPLE.items():
-        check_registered(cls, entry_point="allhooks")
+        if kind != "set_sources":  # the kit has no set-source checks yet
+            check_registered(cls, entry_point="allhooks")
     monkeypatch.setenv("VISREACH_PLUGINS", "allhooks")
     registry = build_registry()
     ours = [r for r in registry if r.source == "vr-allhooks (entry point allhooks)"]

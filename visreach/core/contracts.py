@@ -108,15 +108,24 @@ class Solver(Plugin):
         raise NotImplementedError
 
 
+class SetSource(Plugin):
+    """A set given by something other than a condition (a map file, say), as a level function.
+
+    The spec names it where a set may stand, `obstacles: {type: NAME, config: {...}}`; `check`
+    reports a bad config, or a file it cannot read, before anything is solved.
+    """
+
+    def level(self, states: np.ndarray) -> np.ndarray:
+        """states [B, n] over `system.states` -> level [B]: <= 0 inside the set, > 0 outside."""
+        raise NotImplementedError
+
+
 KINDS: dict[str, type[Plugin]] = {
     "dynamics": Dynamics,
     "sensors": Sensor,
     "policies": Policy,
     "solvers": Solver,
+    "set_sources": SetSource,
 }
-
-
-def plugin_kind(kind: str) -> type[Plugin]:
-    return KINDS[kind]
 
 

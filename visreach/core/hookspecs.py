@@ -24,3 +24,8 @@ def register_policies(register):
 @hookspec
 def register_solvers(register):
     """Register Solver subclasses: register(cls)."""
+
+
+@hookspec
+def register_set_sources(register):
+    """Register SetSource subclasses (sets from map files and the like): register(cls)."""

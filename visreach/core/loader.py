@@ -22,7 +22,8 @@ from .expr import CONSTANTS, FUNCTIONS, BatchFunction, ExpressionError
 from .grid import Axis, Grid
 from .registry import Registration, Registry, get_registry
 from .source import Located, dotted, load_file, load_text
-from .spec import SPEC_VERSION, ObstacleMap, PluginRef, SensorRef, Spec, SystemSpec
+from .sets import obstacle_items
+from .spec import SPEC_VERSION, PluginRef, SensorRef, SetSourceRef, Spec, SystemSpec
 
 BASE_VARIANT = "nominal"
 # Bytes per solve-grid node while solving: value, field, level sets and scratch, in float64.
@@ -34,7 +35,6 @@ class PluginChoice:
     kind: str
     registration: Registration
     config: BaseModel
-    raw: Mapping[str, Any]
 
     @property
     def name(self) -> str:
@@ -55,7 +55,7 @@ class Variant:
     sensor: PluginChoice
     policy: PluginChoice
     solver: PluginChoice
-    data: Mapping[str, Any]
+    set_sources: tuple[PluginChoice, ...] = ()  # one per obstacle set given by a set source, in order
 
     @property
     def plugins(self) -> dict[str, PluginChoice]:
@@ -208,7 +208,7 @@ def _envelope_issues(exc: ValidationError, prefix: tuple, override: Mapping, out
 
 
 # Pydantic names the branch of a union in its error locations; users never wrote those names.
-_UNION_TAGS = {"str", "float", "int", "PluginRef", "dict[str,union[str,float]]", "function-after[_ordered(), tuple[float, float]]"}
+_UNION_TAGS = {"str", "float", "int", "PluginRef", "SetSourceRef", "dict[str,union[str,float]]", "function-after[_ordered(), tuple[float, float]]"}
 
 
 def _message(err: dict) -> str:
@@ -268,13 +268,12 @@ def _variant(name, data, prefix, override, spec_dir, registry, out: _Collector) 
         choices[kind] = _plugin(kind, ref, path, where, spec_dir, system, registry, out) if ref is not None else None
     if spec is None:
         return None
-    _check_sets(spec, system, where, out)
+    sources = _check_sets(spec, data, system, where, spec_dir, registry, out)
     _check_slices(spec, grid, where, out)
-    if len(out.issues) > before or None in choices.values():
+    if len(out.issues) > before or None in choices.values() or None in sources:
         return None
-    raw = {"system": data.get("system"), "sensor": data.get("sensor"), "policy": data.get("policy")}
     return Variant(name, spec, system, grid, sample_grid, choices["dynamics"], choices["sensors"],
-                   choices["policies"], choices["solvers"], raw)
+                   choices["policies"], choices["solvers"], tuple(sources))
 
 
 def _plugin_refs(spec: Spec | None, data: dict, dyn_ref: PluginRef) -> dict:
@@ -360,7 +359,8 @@ def _check_names(sysspec, where, out: _Collector) -> None:
             seen.setdefault(n, group)
 
 
-def _check_sets(spec: Spec, system: System, where, out: _Collector) -> None:
+def _check_sets(spec: Spec, data: dict, system: System, where, spec_dir, registry, out: _Collector) -> list:
+    """Check every set; return the set-source choices of the obstacles, in order (None where one failed)."""
     kind = spec.analysis.type
     if kind in ("brt", "brs") and spec.failure is None:
         out.add(where(("failure",)), f"analysis type {kind} needs a failure set, e.g. failure: abs(px) >= 10")
@@ -370,47 +370,36 @@ def _check_sets(spec: Spec, system: System, where, out: _Collector) -> None:
         out.add(where(("goal",) if spec.goal is not None else ("obstacles",)), f"goal and obstacles are for analysis type brat, not {kind}")
     if kind == "brat" and spec.failure is not None:
         out.add(where(("failure",)), "analysis type brat takes goal and obstacles, not failure")
-    for key, text in set_conditions(spec).items():
-        if isinstance(text, ObstacleMap):
-            _check_layout(key, text, system, where, out)
+    sources = []
+    for key, item in set_definitions(spec).items():
+        if isinstance(item, SetSourceRef):
+            raw = _at(data, key)
+            config_path = key if SetSourceRef.is_shorthand(raw) else key + ("config",)
+            sources.append(_plugin("set_sources", item, key, where, spec_dir, system, registry, out, config_path))
             continue
         try:
-            BatchFunction([text], system.states, system.parameters, condition=True)
+            BatchFunction([item], system.states, system.parameters, condition=True)
         except ExpressionError as exc:
             out.add(where(key), exc.problem, exc.text, True)
+    return sources
 
 
-def set_conditions(spec: Spec) -> dict[tuple, str | ObstacleMap]:
-    """Every set in the spec (conditions, and obstacle layouts), keyed by its path."""
-    found: dict[tuple, str | ObstacleMap] = {}
+def set_definitions(spec: Spec) -> dict[tuple, str | SetSourceRef]:
+    """Every set in the spec (conditions, and set sources), keyed by its path, obstacles in order."""
+    found: dict[tuple, str | SetSourceRef] = {}
     for name in ("failure", "goal"):
         if getattr(spec, name) is not None:
             found[(name,)] = getattr(spec, name)
-    if isinstance(spec.obstacles, (str, ObstacleMap)):
-        found[("obstacles",)] = spec.obstacles
-    elif spec.obstacles:
-        for i, item in enumerate(spec.obstacles):
-            found[("obstacles", i)] = item
+    items = obstacle_items(spec.obstacles)
+    for i, item in enumerate(items):
+        found[("obstacles", i) if isinstance(spec.obstacles, list) else ("obstacles",)] = item
     return found
 
 
-def _check_layout(key: tuple, item: ObstacleMap, system: System, where, out: _Collector) -> None:
-    for j, s in enumerate(item.states):
-        if s not in system.states:
-            out.add(where(key + ("states", j)), f"{s!r} is not a state")
-    path = system.spec_dir / item.layout
-    if not path.is_file():
-        out.add(where(key + ("layout",)), f"no layout file at {path}", item.layout, True)
-        return
-    try:
-        from .layout import load_layout
-    except ModuleNotFoundError:
-        out.add(where(key + ("layout",)), "this visreach has no layout support")
-        return
-    try:
-        load_layout(path)
-    except UserError as exc:
-        out.add(where(key + ("layout",)), str(exc))
+def _at(data: Any, path: tuple) -> Any:
+    for part in path:
+        data = data[part]
+    return data
 
 
 def _check_slices(spec: Spec, grid: Grid, where, out: _Collector) -> None:
@@ -432,7 +421,9 @@ def _check_slices(spec: Spec, grid: Grid, where, out: _Collector) -> None:
                     out.add(where(path + ("at", n)), f"outside the grid's range [{ax.lo:g}, {ax.hi:g}]", v, True)
 
 
-def _plugin(kind, ref: PluginRef, path, where, spec_dir, system, registry: Registry, out: _Collector):
+def _plugin(kind, ref: PluginRef, path, where, spec_dir, system, registry: Registry, out: _Collector,
+            config_path: tuple | None = None):
+    config_path = path + ("config",) if config_path is None else config_path
     try:
         registration = registry.get(kind, ref.type)
     except UserError as exc:
@@ -442,22 +433,32 @@ def _plugin(kind, ref: PluginRef, path, where, spec_dir, system, registry: Regis
         config = registration.cls.Config.model_validate(ref.config, context={"spec_dir": spec_dir})
     except ValidationError as exc:
         for err in exc.errors(include_url=False):
-            out.add(where(path + ("config",) + tuple(err["loc"])), _message(err), err.get("input"), err["type"] != "missing")
+            out.add(where(config_path + tuple(err["loc"])), _message(err), err.get("input"), err["type"] != "missing")
         return None
     if system is None:
         return None
     try:
         registration.cls.check(config, system)
     except ExpressionError as exc:
-        loc = tuple(exc.where.split(".")) if exc.where else path + ("config",)
+        loc = tuple(exc.where.split(".")) if exc.where else config_path
         out.add(where(loc), exc.problem, exc.text, True)
         return None
     except UserError as exc:
-        message = str(exc)
-        loc = path + ("config",)
-        head, sep, rest = message.partition(": ")
-        if sep and head.replace(".", "").replace("_", "").isalnum() and "." in head:
-            loc, message = tuple(head.split(".")), rest  # the plugin named the place itself
+        loc, message = _check_place(str(exc), config_path, registration.cls.Config)
         out.add(where(loc), message)
         return None
-    return PluginChoice(kind, registration, config, dict(ref.config))
+    return PluginChoice(kind, registration, config)
+
+
+def _check_place(message: str, config_path: tuple, config_cls) -> tuple[tuple, str]:
+    """Where a plugin's `check` error belongs: 'FIELD[.SUB]: ...' is a key of its config,
+    'sensor.config.KEY: ...' a place in the spec it named itself, anything else the config."""
+    head, sep, rest = message.partition(": ")
+    if not (sep and head.replace(".", "").replace("_", "").isalnum()):
+        return config_path, message
+    parts = tuple(int(p) if p.isdigit() else p for p in head.split("."))
+    if parts[0] in getattr(config_cls, "model_fields", {}):
+        return config_path + parts, rest
+    if len(parts) > 1:
+        return parts, rest
+    return config_path, message

@@ -29,7 +29,8 @@ from .errors import UserError
 
 ENTRY_POINT_GROUP = "visreach"
 HOOKS = {kind: f"register_{kind}" for kind in KINDS}
-SINGULAR = {"dynamics": "dynamics", "sensors": "sensor", "policies": "policy", "solvers": "solver"}
+SINGULAR = {"dynamics": "dynamics", "sensors": "sensor", "policies": "policy", "solvers": "solver",
+            "set_sources": "set source"}
 
 
 # What a missing import means for the user: the extra that installs it.

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .registry import Registry, get_registry
-from .spec import Spec
+from .spec import SHORTHAND_SET_SOURCE, Spec
 
 TEMPLATE = "#/$defs/{model}"
 
@@ -37,7 +37,13 @@ def spec_schema(registry: Registry | None = None) -> dict:
     defs["PolicyChoice"] = _choices("policies", registry, defs)
     defs["SolverChoice"] = _choices("solvers", registry, defs)
     defs["DynamicsChoice"] = _choices("dynamics", registry, defs)
+    sources = _choices("set_sources", registry, defs)
+    if SHORTHAND_SET_SOURCE in registry.names("set_sources"):
+        shorthand = next(o for o in sources["anyOf"] if o["title"] == SHORTHAND_SET_SOURCE)
+        sources["anyOf"].append({**shorthand["properties"]["config"], "title": f"{SHORTHAND_SET_SOURCE} (shorthand)"})
+    defs["SetSourceChoice"] = sources
     props = schema["properties"]
+    _replace_ref(props["obstacles"], "#/$defs/SetSourceRef", "#/$defs/SetSourceChoice")
     props["sensor"] = {"$ref": "#/$defs/SensorChoice", "description": props["sensor"].get("description", "")}
     props["policy"] = {"$ref": "#/$defs/PolicyChoice", "description": props["policy"].get("description", "")}
     solver = defs["AnalysisSpec"]["properties"]["solver"]
@@ -49,3 +55,15 @@ def spec_schema(registry: Registry | None = None) -> dict:
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "visreach spec"
     return schema
+
+
+def _replace_ref(node, old: str, new: str) -> None:
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key == "$ref" and value == old:
+                node[key] = new
+            else:
+                _replace_ref(value, old, new)
+    elif isinstance(node, list):
+        for item in node:
+            _replace_ref(item, old, new)

@@ -10,7 +10,7 @@ import math
 import re
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 SPEC_VERSION = 1
 
@@ -75,10 +75,26 @@ class SliceSpec(Model):
     at: dict[str, float] = Field(default_factory=dict, description="Values of the other states (nearest grid node).")
 
 
-class ObstacleMap(Model):
-    layout: str = Field(description="Floor layout file (relative to the spec); its obstacles' signed distance is the level function.")
-    states: tuple[str, str] = Field(("x", "y"), description="The two states that are the floor coordinates, in metres.")
-    inflate: float = Field(0.0, ge=0, description="Grow the obstacles by this much (the robot's radius).")
+# A set written as a mapping without `type` is the form from before set sources, a floor layout.
+SHORTHAND_SET_SOURCE = "layout"
+
+
+class SetSourceRef(PluginRef):
+    """A set from a set-source plugin: `{type: NAME, config: {...}}`."""
+
+    type: str = Field(description="The set source's registered name (see `visreach plugins`).")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _shorthand(cls, value: Any) -> Any:
+        if isinstance(value, dict) and "type" not in value:
+            return {"type": SHORTHAND_SET_SOURCE, "config": value}
+        return value
+
+    @staticmethod
+    def is_shorthand(raw: Any) -> bool:
+        """True if the spec wrote this set as the config alone (its keys are then the config's)."""
+        return isinstance(raw, dict) and "type" not in raw
 
 
 class AnalysisSpec(Model):
@@ -116,8 +132,9 @@ class Spec(Model):
     policy: PluginRef = Field(description="The controller: observation (and state) -> control.")
     failure: str | None = Field(None, description="Failure set as a condition, e.g. 'abs(px) >= 10' (brt, brs).")
     goal: str | None = Field(None, description="Goal set as a condition (brat).")
-    obstacles: str | ObstacleMap | list[str | ObstacleMap] | None = Field(
-        None, description="Obstacle set(s) (brat), as conditions or floor layouts; their union."
+    obstacles: str | SetSourceRef | list[str | SetSourceRef] | None = Field(
+        None, description="Obstacle set(s) (brat), as conditions or set sources {type, config} (a mapping "
+        "without type is a floor layout's config); their union."
     )
     analysis: AnalysisSpec
     report: ReportSpec = Field(default_factory=ReportSpec)

@@ -13,4 +13,5 @@ BUILTINS = (
     "visreach.plugins.policies.tiny_taxinet",
     "visreach.plugins.policies.waypoint_nav",
     "visreach.plugins.solvers.levelset",
+    "visreach.plugins.sets.layout",
 )

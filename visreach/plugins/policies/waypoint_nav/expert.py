@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from visreach.core.layout import Layout
+from visreach.worlds.layout import Layout
 
 _STEPS = np.array([[-1, -1], [-1, 0], [-1, 1], [0, -1], [0, 1], [1, -1], [1, 0], [1, 1]])  # (diy, dix)
 _LENGTHS = np.hypot(_STEPS[:, 0], _STEPS[:, 1])

@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from visreach.core.contracts import Action, Policy, SpecPath, System
 from visreach.core.errors import UserError
-from visreach.core.layout import load_layout
+from visreach.worlds.layout import load_layout
 
 from .expert import Expert
 from .policy import StateNames

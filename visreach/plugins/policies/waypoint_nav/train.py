@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from visreach.core.layout import Layout, load_layout
+from visreach.worlds.layout import Layout, load_layout
 
 from .expert import Expert, to_robot_frame, wrap
 from .network import WaypointNet

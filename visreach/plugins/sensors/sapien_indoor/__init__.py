@@ -1,5 +1,5 @@
 """Built-in sensor plugin `sapien-indoor`: an office built from a layout file (see
-`visreach.core.layout`) rendered with SAPIEN 3 from a ground robot's camera (the indoor
+`visreach.worlds.layout`) rendered with SAPIEN 3 from a ground robot's camera (the indoor
 navigation case study). `config.py` has the options, `scene.py` what is drawn."""
 
 from visreach.core.hookspecs import hookimpl

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import sapien
 
-from visreach.core.layout import Box, Layout
+from visreach.worlds.layout import Box, Layout
 from visreach.plugins.sensors.sapien_runway.geometry import quat_yaw_pitch
 
 from . import textures

@@ -8,7 +8,7 @@ import numpy as np
 
 from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
-from visreach.core.layout import load_layout
+from visreach.worlds.layout import load_layout
 
 from ..sapien_common import is_no_device, no_device_error, pose_of
 from .config import IndoorSensorConfig

@@ -43,7 +43,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .errors import UserError
+from visreach.core.errors import UserError
 
 LAYOUT_VERSION = 1
 Vec2 = tuple[float, float]
