@@ -17,7 +17,13 @@ def expert(layout):
     return Expert(layout, GOAL, inflate=0.18, lookahead=1.0)
 
 
-def test_cost_to_go_is_path_length(expert, layout):
+@pytest.fixture(scope="module")
+def shortest(layout):
+    return Expert(layout, GOAL, inflate=0.18, lookahead=1.0, clearance=0.0)
+
+
+def test_cost_to_go_is_path_length(shortest, layout):
+    expert = shortest
     # in the open, in sight of the goal: the straight-line distance to the goal disc
     p = np.array([[11.0, 11.0 - 1e-9], [10.2, 8.8]])
     straight = np.hypot(p[:, 0] - GOAL[0], p[:, 1] - GOAL[1]) - 0.3
@@ -30,6 +36,22 @@ def test_cost_to_go_is_path_length(expert, layout):
     assert via_door - 0.05 < c < via_door + 0.6
     # inside the inflated obstacles: unreachable
     assert not np.isfinite(expert.cost(np.array([[12.6, 11.0], [16.5, 9.0]]))).any()
+
+
+def test_the_path_keeps_its_distance_where_the_floor_allows(expert, shortest, layout):
+    # in the open the clearance costs nothing: the cost-to-go is still the distance
+    p = np.array([[11.0, 11.0 - 1e-9], [10.2, 8.8]])
+    np.testing.assert_allclose(expert.cost(p), shortest.cost(p), atol=0.02)
+    # from the corridor through the 1 m doorway at x = 12.5 ... 13.5 the shortest path grazes the
+    # jamb's inflated corner; the expert's path passes the doorway near its middle
+    crossing = {}
+    for name, e in (("shortest", shortest), ("expert", expert)):
+        pts, _ = e.path(np.array([[9.0, 6.8]]), 8.0)
+        on = pts[0][np.abs(pts[0, :, 1] - 7.6) < 0.03]
+        crossing[name] = on[:, 0].mean()
+    assert crossing["shortest"] < 12.5 + 0.18 + 0.06
+    assert abs(crossing["expert"] - 13.0) < 0.2
+    assert (layout.signed_distance(np.array([[crossing["expert"], 7.6]])) > 0.18 + 0.25).all()
 
 
 def test_waypoints_move_down_the_cost_to_go_and_avoid_obstacles(expert, layout):
@@ -47,8 +69,10 @@ def test_waypoints_move_down_the_cost_to_go_and_avoid_obstacles(expert, layout):
     c1 = expert.cost(world[:, :2])
     assert np.isfinite(c1).all()
     assert (layout.signed_distance(world[:, :2]) > 0.18 - 0.05).all()  # clear of the inflated obstacles
-    drop = c0 - c1
-    assert (drop > 0.6).all() and (drop < 1.15).all()  # about the 1 m look-ahead down the path
+    assert (c1 < c0 - 0.4).all()  # down the cost-to-go
+    chord = np.hypot(robot[:, 0], robot[:, 1])
+    # 1 m of raster path ahead (a chord of it; the robot is up to half a cell off its cell centre)
+    assert (chord < 1.0 + 0.12).all() and (chord > 0.4).all()
     assert np.median(np.hypot(robot[:, 0], robot[:, 1])) > 0.8
     assert (robot[:, 0] > 0).all()
 

@@ -8,6 +8,12 @@ masked out. The optimal path from a position is followed by steepest descent of 
 8-connected raster; the waypoint is the point `lookahead` metres along it (or the goal's centre, when
 closer), and its heading is the path's direction there (over +-`heading_span` metres of path).
 
+The shortest path hugs the inflated obstacles, and a robot that tracks a waypoint 1 m ahead at full
+speed cuts its corners: with the shortest path, the expert crashed from 70% of the free floor
+(docs/indoor-navigation.md). So the cost-to-go is a travel time, at a speed that falls from 1 to
+`slow` within `clearance` metres of the inflated obstacles (clearance 0 gives the path length): the
+path keeps to the middle of doorways and gives corners a berth where the floor allows it.
+
 A robot that faces away from its path cannot reach a waypoint behind it with a forward-only spline,
 so a waypoint more than `max_bearing` off the robot's heading is replaced by a turning waypoint:
 `turn_radius` ahead at +-`max_bearing`, heading 2 * max_bearing, towards the side of the path.
@@ -40,13 +46,15 @@ def to_robot_frame(points_xy: np.ndarray, poses: np.ndarray) -> np.ndarray:
 class Expert:
     def __init__(self, layout: Layout, goal: tuple[float, float], inflate: float = 0.18, goal_radius: float = 0.3,
                  resolution: float = 0.05, lookahead: float = 1.0, heading_span: float = 0.25,
-                 max_bearing_deg: float = 75.0, turn_radius: float = 0.4):
+                 max_bearing_deg: float = 75.0, turn_radius: float = 0.4, clearance: float = 0.3,
+                 slow: float = 0.25):
         import skfmm
 
         self.layout, self.goal = layout, (float(goal[0]), float(goal[1]))
         self.inflate, self.goal_radius, self.res = inflate, goal_radius, resolution
         self.lookahead, self.heading_span = lookahead, heading_span
         self.max_bearing, self.turn_radius = math.radians(max_bearing_deg), turn_radius
+        self.clearance, self.slow = clearance, slow
         occupied, self.origin = layout.occupancy(resolution, inflate=inflate)
         ny, nx = occupied.shape
         xs = self.origin[0] + resolution * np.arange(nx)
@@ -55,7 +63,16 @@ class Expert:
         phi = np.hypot(X - goal[0], Y - goal[1]) - goal_radius
         if not (phi[~occupied] < 0).any():
             raise ValueError(f"the goal {goal} lies inside the inflated obstacles")
-        dist = skfmm.distance(np.ma.MaskedArray(phi, occupied), dx=resolution)
+        # clearance to the inflated obstacles, on the same raster as the cost-to-go
+        self.free = (layout.signed_distance(np.stack([X.ravel(), Y.ravel()], 1)).reshape(ny, nx) - inflate)
+        masked = np.ma.MaskedArray(phi, occupied)
+        if clearance > 0:
+            # travel time at a speed that falls from 1 to `slow` towards the obstacles: the path keeps
+            # to the middle of doorways and away from corners where it can, so a tracking error is not a crash
+            speed = slow + (1.0 - slow) * np.clip(self.free / clearance, 0.0, 1.0)
+            dist = skfmm.travel_time(masked, np.maximum(speed, slow), dx=resolution)
+        else:
+            dist = skfmm.distance(masked, dx=resolution)
         T = np.ma.filled(dist, np.inf).astype(np.float64)
         T[occupied] = np.inf
         T = np.where(phi <= 0, np.minimum(T, 0.0), T)  # inside the goal disc: 0

@@ -32,6 +32,8 @@ class ExpertWaypointConfig(BaseModel):
     goal: tuple[float, float] = Field(..., description="goal position (x, y) in the world frame (m)")
     inflate: float = Field(0.18, ge=0, description="robot radius the expert keeps clear of obstacles (m)")
     lookahead: float = Field(1.0, gt=0, description="distance along the optimal path to the waypoint (m)")
+    clearance: float = Field(0.3, ge=0, description="the expert's path keeps about this clearance (m) from the inflated obstacles where it can; 0: the shortest path")
+    slow: float = Field(0.25, gt=0, le=1, description="relative path speed at zero clearance: how strongly the path avoids hugging obstacles")
     states: StateNames = Field(default_factory=StateNames, description="names of the states the policy reads")
     limits: Limits = Field(default_factory=Limits, description="speed, turn-rate and acceleration limits of the planner")
 
@@ -60,7 +62,7 @@ class ExpertWaypointPolicy(Policy):
         super().__init__(config, system)
         self.check(config, system)
         self.expert = Expert(load_layout(config.layout), config.goal, inflate=config.inflate,
-                             lookahead=config.lookahead)
+                             lookahead=config.lookahead, clearance=config.clearance, slow=config.slow)
         observed = system.depends_on or system.states
         s = config.states
         self._pose = [observed.index(n) for n in (s.x, s.y, s.theta)]
