@@ -1,0 +1,107 @@
+"""A synthetic camera and policy whose failure has a known cause, registered through the plugin hooks.
+
+`stripe-camera` draws the runway centreline as a bright vertical stripe whose column follows the
+cross-track error px, and, while py is inside `distractor_py`, a bright square at the fixed pixel
+box `distractor` (the analogue of the paper's side-strip marking). `centroid-policy` estimates px
+from the brightness-weighted centroid of the columns, so the square drags its estimate towards it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from visreach.core.contracts import Action, Policy, Sensor
+from visreach.core.hookspecs import hookimpl
+
+H, W = 32, 64
+PIXELS_PER_M = 2.5
+BACKGROUND, STRIPE = 40, 200
+
+
+class CameraConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    distractor: tuple[int, int, int, int] = (44, 4, 54, 14)  # x0, y0, x1, y1
+    distractor_py: tuple[float, float] = (100.0, 135.0)
+    brightness: int = 255
+
+
+class StripeCamera(Sensor):
+    name = "stripe-camera"
+    Config = CameraConfig
+
+    def observe(self, states: np.ndarray) -> np.ndarray:
+        px, py = states[:, 0], states[:, 1]
+        img = np.full((len(states), H, W, 3), BACKGROUND, np.uint8)
+        cols = np.arange(W)[None, :]
+        centre = W / 2 + PIXELS_PER_M * px[:, None]
+        stripe = np.abs(cols - centre) <= 1.5  # [B, W]
+        img[stripe[:, None, :].repeat(H, 1)] = STRIPE
+        x0, y0, x1, y1 = self.config.distractor
+        lo, hi = self.config.distractor_py
+        seen = (py >= lo) & (py <= hi)
+        img[seen, y0:y1, x0:x1] = self.config.brightness
+        return img
+
+
+class PolicyConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    cte_gain: float = -0.74
+    he_gain: float = -0.44
+
+
+class CentroidPolicy(Policy):
+    name = "centroid-policy"
+    Config = PolicyConfig
+    diagnostics = ("cte",)
+    state_estimates = {"cte": "px"}
+
+    def encode(self, observations: np.ndarray) -> np.ndarray:
+        gray = np.asarray(observations, np.float64).mean(axis=-1)
+        weight = np.clip(gray - BACKGROUND, 0, None).sum(axis=1)  # [B, W]
+        centroid = (weight * np.arange(W)).sum(axis=1) / np.maximum(weight.sum(axis=1), 1e-9)
+        return ((centroid - W / 2) / PIXELS_PER_M)[:, None]
+
+    def act(self, features: np.ndarray, states: np.ndarray) -> Action:
+        cte = features[:, 0]
+        phi = self.config.cte_gain * cte + self.config.he_gain * states[:, 2]
+        return Action(phi[:, None], {"cte": cte.copy()})
+
+
+@hookimpl
+def register_sensors(register):
+    register(StripeCamera)
+
+
+@hookimpl
+def register_policies(register):
+    register(CentroidPolicy)
+
+
+def spec_text(nominal_policy: str = "{cte_gain: -0.74, he_gain: -0.44}", camera: str = "{}") -> str:
+    return f"""visreach: 1
+name: stripes
+system:
+  states:
+    px:    {{range: [-11, 11],  points: 23, unit: m}}
+    py:    {{range: [100, 250], points: 7, unit: m}}
+    theta: {{range: [-30, 30],  points: 13, unit: deg}}
+  controls:
+    phi:   {{unit: deg}}
+  parameters: {{v: 5.0, L: 5.0}}
+  dynamics:
+    px:    v * sin(radians(theta))
+    py:    v * cos(radians(theta))
+    theta: degrees(v / L * tan(radians(phi)))
+sensor: {{type: stripe-camera, depends_on: [px, py, theta], config: {camera}}}
+policy: {{type: centroid-policy, config: {nominal_policy}}}
+failure: abs(px) >= 10
+analysis:
+  type: brt
+  horizon: 8.0
+  solver: {{type: levelset, config: {{accuracy: low}}}}
+variants:
+  ideal:
+    sensor: {{type: state}}
+    policy: {{type: state-feedback, config: {{law: {{phi: "-0.74 * px - 0.44 * theta"}}}}}}
+"""

@@ -1,0 +1,299 @@
+"""Explain one failure mode: along the representative's failing rollout (real sensor and policy),
+find the image region the policy's error depends on (occlusion sensitivity, analysis/attribution.py),
+then prove or refute it by counterfactual rollouts: the region masked in every frame, a box of the
+same size elsewhere as a control, and the paper's blend sweep (the region blended towards its
+neutral replacement). Bounded by a render and a time budget; deterministic; stored in the run folder.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..core.errors import UserError
+from .attribution import (FILLS, Filler, Frames, boxes, control_box, grow_region, iou, occlusion_map, paint,
+                          pick_frames, policy_error, rect_json)
+from .data import estimate_map
+from .perturb import Rect
+from .trajectories import DEFAULT_DT, is_image, open_loop
+
+EXPLAIN_VERSION = 1
+CAUSED = "caused by region {r}: masking it turns the failure into a success"
+NO_REGION = "no single region explains it"
+
+
+@dataclass(frozen=True)
+class Options:
+    frames: int = 3
+    patch: int | None = None  # pixels; default: an eighth of the image's shorter side
+    stride: int | None = None  # default: half the patch
+    fill: str = "background"
+    weights: tuple[float, ...] = (0.25, 0.5, 0.75)
+    max_renders: int = 3000
+    max_seconds: float = 600.0
+    seed: int = 0
+    dt: float = DEFAULT_DT
+    min_share: float = 0.05  # a region must cut the error by this share to be a candidate
+
+    def __post_init__(self):
+        if self.fill not in FILLS:
+            raise UserError(f"--fill: {self.fill!r} is not one of {', '.join(FILLS)}")
+
+    def to_json(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+class Budget:
+    def __init__(self, renders: int, seconds: float, counters):
+        self.renders, self.seconds, self.counters = renders, seconds, counters
+        self.t0 = time.perf_counter()
+        self.start = self.used()
+
+    def used(self) -> int:
+        return sum(c.renders for c in self.counters)
+
+    def spent(self) -> int:
+        return self.used() - self.start
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def allows(self, renders: int) -> bool:
+        return self.spent() + renders <= self.renders and self.elapsed() < self.seconds
+
+
+class RegionFill:
+    """modify(observations, states) for CountingSensor: `box` painted with the filler in every image."""
+
+    def __init__(self, box: Rect, filler: Filler, weight: float = 1.0, reference=None):
+        self.box, self.filler, self.weight, self.reference = box, filler, weight, reference
+        self.renders = 0
+
+    def __call__(self, obs: np.ndarray, states: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs)
+        source = None
+        if self.filler.kind == "reference":
+            source = np.asarray(self.reference.observe(states))
+            self.renders += len(source)
+        elif self.filler.kind == "blur":
+            source = self.filler.prepare(obs)
+        return paint(obs, self.box, self.filler.content(obs, self.box, source), self.weight)
+
+
+def cache_key(fs, mode, actual, reference, options: Options) -> str:
+    blob = json.dumps({"v": [__version__, EXPLAIN_VERSION], "set": fs.key, "rep": mode.representative,
+                       "actual": actual.data, "reference": reference.data, "options": options.to_json()},
+                      sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def stored(folder: Path, tag: str, key: str) -> dict | None:
+    path = folder / f"{tag}.json"
+    try:
+        j = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return j if j.get("key") == key and (folder / f"{tag}.npz").exists() else None
+
+
+def _outcome(ro, sets) -> dict:
+    margin = float(np.min(sets.target(ro.states[:, 0]))) if sets.target is not None else None
+    ft = float(ro.failure_time[0]) if np.isfinite(ro.failure_time[0]) else None
+    return {"failed": bool(ro.failed[0]), "failure_time_s": ft, "min_failure_margin": margin}
+
+
+def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options(), log=print,
+                 loops=None) -> dict:
+    """The explanation of one mode of a failure set, from the store when the same one was made before."""
+    actual, reference = datas[fs.actual].variant, datas[fs.reference].variant
+    if actual is None or reference is None:
+        raise UserError("explain needs the spec (the run folder alone does not say how to simulate)")
+    tag = f"{fs.key.replace(':', '_')}_M{mode.id}"
+    key = cache_key(fs, mode, actual, reference, options)
+    folder.mkdir(parents=True, exist_ok=True)
+    old = stored(folder, tag, key)
+    if old is not None:
+        log(f"explain: {fs.actual} M{mode.id}: reused {folder / (tag + '.json')}")
+        old["reused"] = True
+        return old
+    own = loops is None
+    loops = loops or {}
+    for v in (actual, reference):
+        if v.name not in loops:
+            loops[v.name] = open_loop(v)
+    try:
+        out = _explain(fs, mode, datas, actual, reference, loops, options, log)
+    finally:
+        if own:
+            for loop, _ in loops.values():
+                loop.close()
+    out.update({"key": key, "tag": tag})
+    arrays = out.pop("_arrays")
+    np.savez_compressed(folder / f"{tag}.npz", **arrays)
+    tmp = folder / f".{tag}.json.tmp"
+    tmp.write_text(json.dumps(out, indent=2) + "\n")
+    tmp.replace(folder / f"{tag}.json")
+    out["reused"] = False
+    return out
+
+
+def _explain(fs, mode, datas, actual, reference, loops, options: Options, log) -> dict:
+    loop_a, count_a = loops[actual.name]
+    loop_r, count_r = loops[reference.name]
+    budget = Budget(options.max_renders, options.max_seconds, [count_a, count_r])
+    horizon = actual.spec.analysis.horizon
+    steps = int(np.ceil(horizon / options.dt - 1e-9))
+    x0 = np.array([[mode.representative[s] for s in actual.system.states]])
+    out = {"set": fs.key, "mode": mode.id, "variant": actual.name, "reference": reference.name,
+           "representative": mode.representative, "options": options.to_json(), "evidence": [],
+           "budget": {"renders": options.max_renders, "seconds": options.max_seconds}, "_arrays": {}}
+
+    def finish(status: str, verdict: str | None, caused: bool = False) -> dict:
+        out.update({"status": status, "verdict": verdict, "caused": caused, "renders": budget.spent(),
+                    "seconds": round(budget.elapsed(), 2)})
+        log(f"explain: {actual.name} M{mode.id}: {verdict or status} ({budget.spent()} renders, "
+            f"{budget.elapsed():.1f} s)")
+        return out
+
+    ro = loop_a.rollout(x0, horizon, options.dt, keep_observations=True, hold=True)
+    ro_ref = loop_r.rollout(x0, horizon, options.dt, hold=True)
+    out["rollout"] = _outcome(ro, loop_a.sets)
+    out["reference_rollout"] = _outcome(ro_ref, loop_r.sets)
+    if not is_image(np.asarray(ro.observations[0])[0]):
+        return finish("no images", None)
+    if not ro.failed[0] or ro_ref.failed[0]:
+        out["evidence"].append(f"from the representative, {actual.name} {'fails' if ro.failed[0] else 'succeeds'} "
+                               f"and {reference.name} {'fails' if ro_ref.failed[0] else 'succeeds'}: not a confirmed "
+                               "vision-induced failure, nothing to explain")
+        return finish("not confirmed", None)
+    end = len(ro.observations)
+    if np.isfinite(ro.failure_time[0]):
+        end = min(end, int(np.searchsorted(ro.times, ro.failure_time[0] - 1e-9)))
+    end = max(end, 1)
+    images = np.stack([np.asarray(o)[0] for o in ro.observations[:end]])
+    xs = ro.states[:end, 0]
+    u = ro.controls[:end, 0]
+    u_ref = loop_r.control(xs)
+    departure = np.linalg.norm(u - u_ref, axis=1)
+    error = policy_error(loop_a.policy, estimate_map(datas[actual.name]), actual.grid)
+    trace = error(images, xs, u_ref)
+    out["error_kind"] = error.kind
+    out["error_along_rollout"] = [float(e) for e in trace]
+    out["departure_along_rollout"] = [float(d) for d in departure]
+
+    h, w = images.shape[1:3]
+    patch = options.patch or max(4, min(h, w) // 8)
+    stride = options.stride or max(1, patch // 2)
+    out["patch"], out["stride"] = patch, stride
+    filler = Filler(options.fill, patch)
+    ref_sensor = None
+    ref_images = None
+    if options.fill == "reference":
+        if tuple(reference.system.depends_on) != tuple(actual.system.depends_on):
+            raise UserError(f"--fill reference: the {reference.name} sensor sees other states than {actual.name}'s")
+        ref_sensor = loop_r.sensor
+        ref_images = np.asarray(ref_sensor.observe(xs[:, loop_r.pose_index]))
+        if ref_images.shape != images.shape:
+            raise UserError(f"--fill reference: the {reference.name} sensor gives {ref_images.shape[1:]}, "
+                            f"not images like {actual.name}'s {images.shape[1:]}; use --fill background or blur")
+    chosen = pick_frames(departure, options.frames)
+    cand = boxes(h, w, patch, stride)
+    maps = [occlusion_map(images[k], xs[k], u_ref[k], error, filler, cand,
+                          None if ref_images is None else ref_images[k], step=k) for k in chosen]
+    summed = np.sum([m.map for m in maps], axis=0)
+    sel = images[chosen]
+    frames = Frames(sel, xs[chosen], u_ref[chosen],
+                    ref_images[chosen] if ref_images is not None else filler.prepare(sel))
+    total = np.sum([m.reductions for m in maps], axis=0)
+    base_total = float(sum(m.base_error for m in maps))
+    region = None
+    evals = len(cand) * len(chosen)
+    if total.max() > options.min_share * base_total:
+        region, _, more = grow_region(cand[int(np.argmax(total))], frames, error, filler, stride,
+                                      tol=0.01 * base_total)
+        evals += more
+    out["frames"] = []
+    parts = error.parts(sel, xs[chosen])
+    for i, m in enumerate(maps):
+        out["frames"].append({"step": m.step, "time_s": float(ro.times[m.step]),
+                              "state": {n: float(x) for n, x in zip(actual.system.states, xs[m.step])},
+                              "departure": float(departure[m.step]), "error": m.base_error,
+                              "estimate_errors": {d: float(p[i]) for d, p in parts.items()},
+                              "best_box": rect_json(m.best_box), "best_reduction": m.best_reduction})
+    out["_arrays"] = {"images": sel, "maps": np.stack([m.map for m in maps]), "summed": summed,
+                      "steps": np.array(chosen), "error_trace": trace}
+    out["region"] = rect_json(region) if region is not None else None
+    out["policy_evaluations"] = evals
+    log(f"explain: {actual.name} M{mode.id}: occlusion maps of {len(maps)} frames ({patch}-pixel patch, "
+        f"stride {stride}, {evals} policy evaluations in batches); top region {out['region']}")
+    if region is None:
+        out["evidence"].append(f"occluding no {patch}-pixel patch cuts the policy's {error.kind} at the "
+                               f"{len(chosen)} frames where it departs most from {reference.name} by more than "
+                               f"{options.min_share:.0%} (best: {float(total.max()):.3g} of {base_total:.3g})")
+        return finish("explained", NO_REGION)
+
+    def masked_error(weight: float) -> float:
+        return float(np.mean(frames.errors(error, region, filler, weight)))
+
+    base_err = float(np.mean([m.base_error for m in maps]))
+    out["region_error"] = {"original": base_err, "masked": masked_error(1.0)}
+
+    def run(box: Rect, weight: float) -> dict | None:
+        if not budget.allows(steps * (2 if ref_sensor is not None else 1)):
+            return None
+        count_a.modify = RegionFill(box, filler, weight, ref_sensor)
+        try:
+            r = loop_a.rollout(x0, horizon, options.dt, keep_observations=True, hold=True)
+        finally:
+            count_a.modify = None
+        res = _outcome(r, loop_a.sets)
+        seen = np.stack([np.asarray(o)[0] for o in r.observations])
+        xs_r = r.states[:len(seen), 0]
+        res["mean_error"] = float(np.mean(error(seen, xs_r, loop_r.control(xs_r) if not error.estimates
+                                                else np.zeros((len(seen), 1)))))
+        return res
+
+    cf = run(region, 1.0)
+    if cf is None:
+        out["evidence"].append("the render or time budget ran out before the counterfactual rollout")
+        return finish("budget", None)
+    out["counterfactual"] = cf
+    box = control_box(region, h, w, options.seed)
+    ctl = run(box, 1.0) if box is not None else None
+    out["control"] = None if ctl is None else dict(ctl, box=rect_json(box))
+    sweep = sorted({0.0, 1.0, *options.weights, *np.linspace(0, 1, 11).round(2).tolist()})
+    out["blend"] = {"weights": sweep, "frame_error": [masked_error(wt) for wt in sweep], "rollouts": []}
+    for wt in options.weights:
+        res = run(region, wt)
+        if res is None:
+            out["evidence"].append(f"blend rollouts from weight {wt:g} on skipped: the budget ran out")
+            break
+        out["blend"]["rollouts"].append(dict(res, weight=wt))
+    out["blend"]["rollouts"] = ([dict(out["rollout"], weight=0.0, mean_error=float(np.mean(trace)))]
+                                + out["blend"]["rollouts"] + [dict(cf, weight=1.0)])
+    r = out["region"]
+    ev = out["evidence"]
+    ev.append(f"occluding pixels {r} at the {len(chosen)} frames where the policy departs most from "
+              f"{reference.name} cuts its {error.kind} from {base_err:.3g} to {out['region_error']['masked']:.3g}")
+    if cf["failed"]:
+        ev.append(f"masked in every frame, the rollout still fails (t = {cf['failure_time_s']:.2f} s)")
+        return finish("explained", NO_REGION)
+    ev.append("masked in every frame, the rollout succeeds")
+    if ctl is not None and not ctl["failed"]:
+        ev.append(f"but a box of the same size elsewhere, {out['control']['box']}, also removes the failure: "
+                  "the failure is fragile, not caused by this region")
+        return finish("explained", NO_REGION)
+    if ctl is not None:
+        ev.append(f"a box of the same size elsewhere, {out['control']['box']}, does not (the rollout still fails)")
+    return finish("explained", CAUSED.format(r=r), caused=True)
+
+
+def region_iou(explanation: dict, box: Rect) -> float:
+    r = explanation.get("region")
+    return 0.0 if r is None else iou(Rect(*r), box)
