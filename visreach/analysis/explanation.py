@@ -147,6 +147,10 @@ def _explain(fs, mode, datas, actual, reference, loops, options: Options, log) -
     loop_a, count_a = loops[actual.name]
     loop_r, count_r = loops[reference.name]
     budget = Budget(options.max_renders, options.max_seconds, [count_a, count_r])
+    x0 = np.array([[mode.representative[s] for s in actual.system.states]])
+    state_reference = not is_image(np.asarray(loop_r.sensor.inner.observe(x0[:, loop_r.pose_index]))[0])
+    if state_reference:  # a state sensor renders nothing: its observations do not count
+        budget = Budget(options.max_renders, options.max_seconds, [count_a])
     horizon = actual.spec.analysis.horizon
     steps = int(np.ceil(horizon / options.dt - 1e-9))
     x0 = np.array([[mode.representative[s] for s in actual.system.states]])

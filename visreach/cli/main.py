@@ -183,7 +183,7 @@ def _attach_commands() -> None:
                 raise
 
 
-COMMAND_MODULES = ("visreach.cli.analysis_commands",)
+COMMAND_MODULES = ("visreach.cli.analysis_commands", "visreach.cli.explain")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -196,6 +196,9 @@ def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=prin
         report["falsify"] = {k: v for k, v in fj.items() if k != "records"}
         report["falsify"]["figure"] = "report/falsify.png"
 
+    from .attribution import explanation_section  # the verdicts `visreach explain` stored in this folder
+
+    report["explanations"], report["_explanations_html"] = explanation_section(out, report, report["spec_file"]) or (None, "")
     report["renders_for_report"] = renders
     report["report_seconds"] = round(time.perf_counter() - t_start, 2)
     for name, data in figures.items():
@@ -288,6 +291,8 @@ def render_html(report: dict, datas: dict, figures: dict, sets) -> str:
 
     for fs, j in zip(sets, report["failure_sets"]):
         sections.append((j["key"].replace(":", "-"), _set_heading(j), _set_html(fs, j, figures, grid)))
+    if report.get("_explanations_html"):
+        sections.append(("explain", "Why each mode fails (visreach explain)", report["_explanations_html"]))
     if report["falsify"]:
         sections.append(("falsify", "Random forward simulation (falsification baseline)",
                          _falsify_html(report["falsify"], figures)))

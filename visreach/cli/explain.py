@@ -1,0 +1,126 @@
+"""`visreach explain`: which part of the image causes each failure mode, proved by a counterfactual rollout."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import click
+
+from ..core.errors import UserError
+
+
+def _loaded(spec: str, run_dir: Path, overrides):
+    from ..core.loader import load_spec
+
+    if not Path(spec).exists():
+        raise UserError(f"{spec}: no such spec file")
+    if not overrides:  # the run's own grid: the --set values it was made with
+        try:
+            overrides = tuple(json.loads((run_dir / "summary.json").read_text()).get("overrides") or ())
+        except (OSError, ValueError):
+            overrides = ()
+    return load_spec(Path(spec), tuple(overrides))
+
+
+def _mode_id(text: str | None) -> int | None:
+    if text is None:
+        return None
+    t = text.strip().upper().removeprefix("M")
+    if not t.isdigit():
+        raise UserError(f"--mode {text!r}: give a mode's number as the report lists it, e.g. 1 or M1")
+    return int(t)
+
+
+@click.command()
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option("--run", "run", type=click.Path(file_okay=False), help="The verify run folder (default: runs/NAME).")
+@click.option("--mode", "mode", default=None, metavar="ID", help="Only this mode (e.g. 2 or M2; default: every mode).")
+@click.option("--variant", default=None, help="Only this variant's vision-induced modes (default: every variant).")
+@click.option("--fill", type=click.Choice(["background", "blur", "reference"]), default="background", show_default=True,
+              help="What replaces occluded pixels: the median colour around them, a blur, or the reference "
+                   "variant's image of the same state (needs an image sensor there).")
+@click.option("--frames", type=click.IntRange(1, 16), default=3, show_default=True,
+              help="Frames to map: those where the policy departs most from the reference controller.")
+@click.option("--patch", type=click.IntRange(2, 4096), default=None, help="Occluding patch side in pixels "
+              "(default: an eighth of the image's shorter side).")
+@click.option("--max-renders", type=click.IntRange(1), default=3000, show_default=True, help="Render budget per mode.")
+@click.option("--max-seconds", type=click.FloatRange(min=0, min_open=True), default=600.0, show_default=True,
+              help="Time budget per mode.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the control box's position.")
+@click.option("--report/--no-report", "rebuild", default=True, show_default=True,
+              help="Rebuild the run's report.html with the verdicts.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a spec value (repeatable).")
+def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seconds, seed, rebuild, overrides):
+    """Which image region causes each failure mode: occlusion maps, then masked re-simulation."""
+    from ..analysis.data import from_h5
+    from ..analysis.explanation import Options, explain_mode
+    from ..analysis.failures import failure_sets, find_modes
+    from ..analysis.trajectories import open_loop
+    from ..report.attribution import write_figures
+
+    run_dir = Path(run) if run else None
+    if run_dir is None:
+        from ..core.loader import load_spec
+
+        run_dir = Path("runs") / load_spec(Path(spec), overrides).name
+    if not (run_dir / "results.h5").exists():
+        raise UserError(f"--run {run_dir}: no results.h5 here; run `visreach verify {spec} --out {run_dir}` first")
+    loaded = _loaded(spec, run_dir, overrides)
+    if variant is not None and variant not in loaded.variants:
+        raise UserError(f"--variant: no variant named {variant!r} (variants: {', '.join(loaded.variants)})")
+    wanted = _mode_id(mode)
+    datas = from_h5(run_dir, loaded)
+    sets, notes = failure_sets(datas)
+    sets = [fs for fs in sets if fs.kind == "vision" and (variant is None or fs.actual == variant)]
+    if not sets:
+        raise UserError(" ".join(notes) or f"{run_dir}: no vision-induced failures of {variant or 'any variant'} "
+                        "to explain")
+    todo = []
+    for fs in sets:
+        find_modes(fs)
+        todo += [(fs, m) for m in fs.modes if wanted is None or m.id == wanted]
+    if not todo:
+        have = ", ".join(f"{fs.actual} M{m.id}" for fs in sets for m in fs.modes) or "none"
+        raise UserError(f"--mode {mode}: no such mode (modes: {have})")
+    options = Options(frames=frames, patch=patch, fill=fill, max_renders=max_renders, max_seconds=max_seconds,
+                      seed=seed)
+    click.echo(f"explain: {len(todo)} mode(s); budget per mode {max_renders} renders and {max_seconds:g} s; "
+               f"fill {fill}, {frames} frame(s), seed {seed}")
+    folder = run_dir / "explain"
+    loops: dict = {}
+    results = []
+    started = time.perf_counter()
+    try:
+        for fs, m in todo:
+            for name in (fs.actual, fs.reference):
+                if name not in loops:
+                    loops[name] = open_loop(datas[name].variant)
+            j = explain_mode(fs, m, datas, folder, options, log=click.echo, loops=loops)
+            if not j.get("reused"):
+                j["figures"] = write_figures(folder, j)
+                (folder / f"{j['tag']}.json").write_text(json.dumps(j, indent=2) + "\n")
+            results.append(j)
+    except KeyboardInterrupt:
+        click.echo(f"\ninterrupted: the {len(results)} finished explanation(s) are kept in {folder}", err=True)
+        raise
+    finally:
+        for loop, _ in loops.values():
+            loop.close()
+    click.echo(f"explain: done in {time.perf_counter() - started:.1f} s; written to {folder}/")
+    for j in results:
+        verdict = j.get("verdict") or j.get("status")
+        spent = "reused" if j.get("reused") else f"{j['renders']} renders, {j['seconds']:.1f} s"
+        click.echo(f"  {j['variant']} M{j['mode']}: {verdict} ({spent})")
+        for line in j.get("evidence", []):
+            click.echo(f"      - {line}")
+    if rebuild:
+        from ..report.write import write_report_from_run
+
+        write_report_from_run(loaded, run_dir, log=click.echo)
+
+
+def register(cli) -> None:
+    if explain.name not in cli.commands:
+        cli.add_command(explain)

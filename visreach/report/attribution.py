@@ -1,0 +1,164 @@
+"""The figures and the report section of `visreach explain`: occlusion maps over the frames, the
+blend sweep, and each confirmed mode's verdict with its evidence."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import html as H
+from .plots import _plt, png
+
+REGION = "#00E5FF"
+PATCH = "#FFFFFF"
+
+
+def _box(ax, r, colour, style="-", label=None):
+    from matplotlib.patches import Rectangle
+
+    x0, y0, x1, y1 = r
+    ax.add_patch(Rectangle((x0 - 0.5, y0 - 0.5), x1 - x0, y1 - y0, fill=False, edgecolor=colour, linewidth=1.6,
+                           linestyle=style, label=label))
+
+
+def map_figure(j: dict, arrays) -> bytes:
+    """Each chosen frame with its occlusion map over it, the region found (solid) and the frame's best
+    patch (dashed); last panel: the map summed over the frames."""
+    plt = _plt()
+    images, maps, summed = arrays["images"], arrays["maps"], arrays["summed"]
+    n = len(images)
+    h, w = images.shape[1:3]
+    cell = 3.2
+    fig, axs = plt.subplots(1, n + 1, figsize=(cell * (n + 1), cell * h / w + 1.1), dpi=100, squeeze=False)
+    peak = max(float(np.abs(summed).max()), 1e-12)
+    for i in range(n):
+        ax = axs[0, i]
+        img = images[i]
+        ax.imshow(img if img.ndim == 3 else img, cmap=None if img.ndim == 3 else "gray")
+        m = np.clip(maps[i], 0, None)
+        ax.imshow(np.ma.masked_where(m <= 0.02 * max(m.max(), 1e-12), m), cmap="inferno", alpha=0.55,
+                  vmin=0, vmax=max(m.max(), 1e-12))
+        f = j["frames"][i]
+        _box(ax, f["best_box"], PATCH, "--")
+        if j.get("region"):
+            _box(ax, j["region"], REGION)
+        ax.set_title(f"t = {f['time_s']:.1f} s: error {f['error']:.3g}", fontsize=8)
+        ax.axis("off")
+    ax = axs[0, n]
+    im = ax.imshow(summed, cmap="RdBu_r", vmin=-peak, vmax=peak)
+    if j.get("region"):
+        _box(ax, j["region"], "black")
+    ax.set_title("summed: error cut by occluding (red)", fontsize=8)
+    ax.axis("off")
+    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
+    verdict = j.get("verdict") or j.get("status")
+    fig.suptitle(f"{j['variant']} M{j['mode']}: {verdict}", fontsize=9)
+    fig.tight_layout()
+    return png(fig)
+
+
+def blend_figure(j: dict) -> bytes | None:
+    """The paper's blend sweep for the region: the policy's error at the chosen frames, and the
+    rollout's outcome, against the weight of the neutral replacement (0: the image as rendered)."""
+    b = j.get("blend")
+    if not b:
+        return None
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(8.4, 3.0), dpi=100)
+    a1.plot(b["weights"], b["frame_error"], "o-", color="#0072B2", ms=4)
+    a1.set_xlabel(f"blend weight of the replacement ({j['options']['fill']}) over {j['region']}")
+    a1.set_ylabel(j.get("error_kind", "error"))
+    a1.set_title("error at the chosen frames", fontsize=9)
+    a1.grid(alpha=0.3)
+    rolls = b["rollouts"]
+    ws = [r["weight"] for r in rolls]
+    margin = [r["min_failure_margin"] for r in rolls]
+    if all(m is not None for m in margin):
+        a2.plot(ws, margin, "-", color="#7f7f7f")
+        for r in rolls:
+            a2.plot(r["weight"], r["min_failure_margin"], "X" if r["failed"] else "o",
+                    color="#D55E00" if r["failed"] else "#009E73", ms=8)
+        a2.axhline(0, color="black", lw=0.8)
+        a2.set_ylabel("closest approach to the failure set")
+    a2.set_xlabel("blend weight")
+    a2.set_title("re-simulated (x: fails, o: succeeds)", fontsize=9)
+    a2.grid(alpha=0.3)
+    fig.tight_layout()
+    return png(fig)
+
+
+def write_figures(folder: Path, j: dict) -> dict[str, str]:
+    """The explanation's figures next to its JSON; returns {kind: file name}."""
+    out = {}
+    npz = folder / f"{j['tag']}.npz"
+    if j.get("frames") and npz.exists():
+        with np.load(npz) as arrays:
+            data = map_figure(j, arrays)
+        (folder / f"{j['tag']}_map.png").write_bytes(data)
+        out["map"] = f"{j['tag']}_map.png"
+    data = blend_figure(j)
+    if data is not None:
+        (folder / f"{j['tag']}_blend.png").write_bytes(data)
+        out["blend"] = f"{j['tag']}_blend.png"
+    return out
+
+
+def stored_explanations(run: Path) -> dict[tuple[str, int], dict]:
+    out = {}
+    for path in sorted((Path(run) / "explain").glob("*.json")):
+        try:
+            j = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if "set" in j and "mode" in j:
+            out[(j["set"], int(j["mode"]))] = j
+    return out
+
+
+def explanation_section(run: Path, report: dict, spec_file: str | None = None) -> tuple[list, str] | None:
+    """(json rows, html) for the report: every vision mode's verdict, where `visreach explain`
+    stored one for the same representative; the command to run where it did not."""
+    found = stored_explanations(run)
+    rows, parts = [], []
+    folder = Path(run) / "explain"
+    for fs in report.get("failure_sets", []):
+        if fs.get("kind") != "vision":
+            continue
+        for m in fs.get("modes", []):
+            j = found.get((fs["key"], int(m["id"])))
+            if j is not None and j.get("representative") != m.get("representative"):
+                j = None  # made for an earlier run of this folder
+            if j is None:
+                rows.append({"set": fs["key"], "mode": m["id"], "verdict": None, "status": "not explained"})
+                parts.append(f"<h3>{H.esc(fs['in_tube_of'])} M{m['id']}</h3><p>Not explained yet: "
+                             f"<code>visreach explain {H.esc(spec_file or 'SPEC')} --run {H.esc(str(run))} "
+                             f"--variant {H.esc(fs['in_tube_of'])} --mode {m['id']}</code></p>")
+                continue
+            rows.append({k: j.get(k) for k in ("set", "mode", "status", "verdict", "caused", "region", "renders",
+                                                "seconds", "evidence")})
+            parts.append(_mode_html(j, folder))
+    if not rows:
+        return None
+    return rows, "".join(parts)
+
+
+def _mode_html(j: dict, folder: Path) -> str:
+    verdict = j.get("verdict")
+    cls = "bad" if j.get("caused") else "ok"
+    head = f"<h3>{H.esc(j['variant'])} M{j['mode']}: " + (
+        f'<span class="{cls}">{H.esc(verdict)}</span>' if verdict else H.esc(j.get("status", ""))) + "</h3>"
+    ev = "".join(f"<li>{H.esc(e)}</li>" for e in j.get("evidence", []))
+    cost = (f"<p>{j.get('renders', 0)} renders, {j.get('seconds', 0):.1f} s (budget {j['budget']['renders']} renders, "
+            f"{j['budget']['seconds']:g} s); error measured: {H.esc(j.get('error_kind', '-'))}.</p>")
+    figs = []
+    for kind, caption in (("map", "Occlusion sensitivity at the frames where the policy departs most from the "
+                                  "reference: brighter = occluding these pixels cuts the policy's error more; solid "
+                                  "box: the region; dashed: each frame's best patch."),
+                          ("blend", "Blend sweep over the region: the policy's error and the re-simulated outcome "
+                                    "against the weight of the neutral replacement.")):
+        path = folder / f"{j['tag']}_{kind}.png"
+        if path.exists():
+            figs.append(H.img(path.read_bytes(), f"{kind} {j['tag']}", caption))
+    return head + (f"<ul>{ev}</ul>" if ev else "") + cost + "".join(figs)
