@@ -86,9 +86,15 @@ class RegionFill:
         return paint(obs, self.box, self.filler.content(obs, self.box, source), self.weight)
 
 
+def _identity(variant) -> dict:
+    """What decides a variant's closed loop: its spec and each plugin's name, version and config."""
+    plugins = {k: [c.name, c.registration.version, c.config.model_dump(mode="json")] for k, c in variant.plugins.items()}
+    return {"spec": variant.spec.model_dump(mode="json"), "plugins": plugins}
+
+
 def cache_key(fs, mode, actual, reference, options: Options) -> str:
     blob = json.dumps({"v": [__version__, EXPLAIN_VERSION], "set": fs.key, "rep": mode.representative,
-                       "actual": actual.data, "reference": reference.data, "options": options.to_json()},
+                       "actual": _identity(actual), "reference": _identity(reference), "options": options.to_json()},
                       sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
