@@ -2,7 +2,7 @@
 
 Prints the raw renderer rate (the physical limit here: one process pinned to one core, camera only),
 then the full pipeline (render + TinyTaxiNet + dynamics + HDF5 store) with 1 and with 2 workers,
-each on a fresh store, start-up included and separately excluded.
+each on a fresh store, start-up included and separately excluded, and each worker's peak memory.
 
     .venv/bin/python benchmarks/sampling.py [--states 4000]
 """
@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from visreach.core.loader import load_spec  # noqa: E402
 from visreach.core.progress import Reporter  # noqa: E402
-from visreach.core.sampling import pin_to_core  # noqa: E402
+from visreach.core.sampling import LocalExecutor, pin_to_core  # noqa: E402
 
 
 def grid_overrides(n: int) -> list[str]:
@@ -49,34 +49,44 @@ def raw_renderer(loaded, batch: int) -> float:
     return rate
 
 
-def pipeline(loaded, workers: int) -> tuple[float, float, int]:
+class Timed:
+    """An executor around the local one that notes when each batch arrives."""
+
+    def __init__(self, workers: int):
+        self.inner = LocalExecutor(workers)
+        self.marks: list[float] = []
+        self.peaks: list[float] = []
+
+    n_workers = property(lambda self: self.inner.n_workers)
+    where = property(lambda self: self.inner.where)
+
+    def run(self, recipe, batches, on_result):
+        def noted(*args):
+            on_result(*args)
+            self.marks.append(time.perf_counter())
+
+        self.peaks = self.inner.run(recipe, batches, noted)
+        return self.peaks
+
+
+def pipeline(loaded, workers: int) -> tuple[float, float, int, list[float]]:
     from visreach.core import engine
 
     out = Path(tempfile.mkdtemp(prefix="visreach-bench-"))
-    marks = []
-    reporter = Reporter(enabled=False)
-    original = engine.run_batches
-
-    def timed(recipe, batches, workers_, on_result):
-        def wrapped(*args):
-            on_result(*args)
-            marks.append(time.perf_counter())
-        return original(recipe, batches, workers_, wrapped)
-
-    engine.run_batches = timed
+    timed = Timed(workers)
     try:
         t0 = time.perf_counter()
-        engine.sample_field(loaded.base, out, workers, reporter, log=lambda m: None)
+        engine.sample_field(loaded.base, out, timed, Reporter(enabled=False), log=lambda m: None)
         total = time.perf_counter() - t0
     finally:
-        engine.run_batches = original
         shutil.rmtree(out, ignore_errors=True)
+    marks = timed.marks
     n = loaded.base.sample_grid.size
     # Steady state: from the first finished batch per worker to the last, so process start-up and
     # the first picture are left out.
     per_batch = n / len(marks)
     steady = (len(marks) - workers) * per_batch / max(marks[-1] - marks[workers - 1], 1e-9) if len(marks) > workers else float("nan")
-    return n / total, steady, n
+    return n / total, steady, n, timed.peaks
 
 
 def main() -> None:
@@ -93,10 +103,11 @@ def main() -> None:
     print(f"raw renderer, 1 process pinned:      {raw:8.1f} images/s")
     results = {}
     for workers in (1, 2):
-        total, steady, n = pipeline(loaded, workers)
+        total, steady, n, peaks = pipeline(loaded, workers)
         results[workers] = steady
         print(f"pipeline, {workers} worker(s):              {steady:8.1f} states/s steady "
               f"({total:.1f} states/s with start-up, {n} states)")
+        print(f"  peak memory per worker:            {', '.join(f'{p:.0f} MB' for p in peaks)}")
     print(f"pipeline / raw renderer (1 worker):  {results[1] / raw:8.2f}  (target >= 0.90)")
     print(f"2 workers / 1 worker:                {results[2] / results[1]:8.2f}  (target >= 1.60)")
 

@@ -7,8 +7,9 @@ import pytest
 
 ray = pytest.importorskip("ray", reason="Ray is the optional executor: pip install 'visreach[ray]'")
 
-from visreach.core.engine import Executor, verify  # noqa: E402
+from visreach.core.engine import verify  # noqa: E402
 from visreach.core.loader import load_spec  # noqa: E402
+from visreach.core.sampling import RayExecutor  # noqa: E402
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 
@@ -20,7 +21,7 @@ def test_ray_field_is_identical_to_the_local_one(tmp_path):
     logs = []
     (local,) = verify(loaded, tmp_path / "local", workers=1, log=logs.append)
     (remote,) = verify(loaded, tmp_path / "ray", log=logs.append,
-                       executor=Executor("ray", workers=2))
+                       executor=RayExecutor(workers=2))
     assert any("on Ray" in m for m in logs)
     np.testing.assert_array_equal(local.sampled["field"], remote.sampled["field"])
     np.testing.assert_array_equal(local.sampled["controls"], remote.sampled["controls"])

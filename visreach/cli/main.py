@@ -64,9 +64,10 @@ set_option = click.option("--set", "overrides", multiple=True, metavar="KEY=VALU
 def verify(spec, out, overrides, workers, variants, quiet, executor, address, gpus_per_worker):
     """Sample the closed-loop field, solve the reachability problem and write the results."""
     from ..api import verify as run_verify
-    from ..core.engine import Executor
     from ..core.lock import RunLock
     from ..core.progress import Reporter
+    from ..core.sampling import LocalExecutor, RayExecutor
+    from ..core.signals import sigterm_as_interrupt
 
     loaded = _load(spec, overrides)
     unknown = [v for v in variants if v not in loaded.variants]
@@ -75,14 +76,14 @@ def verify(spec, out, overrides, workers, variants, quiet, executor, address, gp
     out_dir = Path(out) if out else Path("runs") / loaded.name
     reporter = Reporter(enabled=not quiet and sys.stderr.isatty())
     started = time.perf_counter()
-    with RunLock(out_dir):
+    where = RayExecutor(workers, address, gpus_per_worker) if executor == "ray" else LocalExecutor(workers)
+    with RunLock(out_dir), sigterm_as_interrupt():
         try:
-            run_verify(loaded, out_dir, workers, list(variants) or None, reporter, log=click.echo,
-                       executor=Executor(executor, workers, address, gpus_per_worker))
-        except KeyboardInterrupt:
+            run_verify(loaded, out_dir, workers, list(variants) or None, reporter, log=click.echo, executor=where)
+        except KeyboardInterrupt as exc:
             click.echo(f"\ninterrupted: finished batches are kept in {out_dir / 'fields'}; "
                        "run the same command again to resume", err=True)
-            sys.exit(130)
+            sys.exit(getattr(exc, "exit_code", 130))
     click.echo(f"done in {time.perf_counter() - started:.1f} s: results in {out_dir}/ "
                "(results.h5, summary.json, slices/)")
 

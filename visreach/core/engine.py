@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,13 +10,15 @@ from typing import Callable
 import numpy as np
 
 from .errors import UserError
+from .files import disk_errors
 from .grid import Grid
 from .loader import LoadedSpec, Variant
 from .problem import Problem, Solution
 from .progress import Reporter
-from .sampling import Plan, Recipe, run_batches
+from .sampling import Executor, LocalExecutor, Plan, Recipe
+from .sampling.identity import FieldId
 from .sets import ProblemSets
-from .store import FieldStore, field_key
+from .store import FieldStore
 
 Log = Callable[[str], None]
 
@@ -39,80 +40,32 @@ class VariantResult:
         return float(self.failing.mean())
 
 
-def default_workers() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
-def field_material(variant: Variant) -> dict:
-    """Everything the sampled field depends on, and nothing it does not (horizon, solver, sets)."""
-    plugins = {}
-    for kind in ("dynamics", "sensor", "policy"):
-        choice = variant.plugins[kind]
-        plugins[kind] = {"type": choice.name, "version": choice.registration.version,
-                         "config": choice.config.model_dump(mode="json")}
-    s = variant.system
-    return {
-        "grid": [(a.name, a.lo, a.hi, a.points, a.periodic) for a in variant.sample_grid.axes],
-        "states": s.states, "controls": s.controls, "parameters": dict(s.parameters),
-        "dynamics_expressions": dict(s.dynamics), "depends_on": s.depends_on,
-        **plugins,
-    }
-
-
-@dataclass(frozen=True)
-class Executor:
-    """Where sampling runs: `local` (a process pool on this machine) or `ray` (a Ray cluster)."""
-
-    kind: str = "local"
-    workers: int | None = None
-    address: str | None = None
-    gpus_per_worker: float = 0.0
-
-    def run(self, recipe: Recipe, batches: list[int], on_result) -> None:
-        if self.kind == "ray":
-            from .ray_executor import run_batches_ray
-
-            run_batches_ray(recipe, batches, self.n_workers, on_result, self.address, self.gpus_per_worker)
-        else:
-            run_batches(recipe, batches, self.n_workers, on_result)
-
-    @property
-    def n_workers(self) -> int:
-        return self.workers or default_workers()
-
-
-def sample_field(variant: Variant, out: Path, executor: "Executor | int", reporter: Reporter, log: Log) -> tuple[dict, bool, Path]:
-    executor = executor if isinstance(executor, Executor) else Executor(workers=executor)
+def sample_field(variant: Variant, out: Path, executor: "Executor | int | None", reporter: Reporter,
+                 log: Log) -> tuple[dict, bool, Path]:
+    if not hasattr(executor, "run"):
+        executor = LocalExecutor(workers=executor)
     plan = Plan.make(variant.sample_grid, variant.system.depends_on, variant.spec.analysis.batch_size)
-    # The batch layout is part of the key: it fixes how the store file is cut.
-    material = dict(field_material(variant), layout=(plan.poses_per_batch, plan.n_batches))
-    key, material = field_key(material, variant.system.spec_dir)
+    fid = FieldId.of(variant, plan)
     diagnostics = variant.policy.registration.cls.diagnostics_for(variant.policy.config)
-    store = FieldStore.open(out / "fields", key, material, plan.n_batches, (plan.n_poses, plan.per_pose),
-                            variant.grid.ndim, len(variant.system.controls), diagnostics)
-    done = store.done()
+    note = lambda m: log(f"[{variant.name}] {m}")  # noqa: E731
+    store = FieldStore.open(out / "fields", fid, plan, variant.grid.ndim, len(variant.system.controls),
+                            diagnostics, note)
+    done = store.done(note)
     todo = [b for b in range(plan.n_batches) if not done[b]]
     reused = not todo
     if reused:
-        log(f"[{variant.name}] field reused from {store.path}")
+        note(f"field reused from {store.path}")
     else:
         if done.any():
-            log(f"[{variant.name}] resuming: {int(done.sum())} of {plan.n_batches} batches already stored")
-        renders = plan.n_poses
-        where = f" on Ray{' at ' + executor.address if executor.address else ''}" if executor.kind == "ray" else ""
-        log(f"[{variant.name}] sampling {variant.sample_grid.size:,} states ({renders:,} observations) "
-            f"with {executor.n_workers} worker(s){where}")
+            note(f"resuming: {int(done.sum())} of {plan.n_batches} batches already stored")
+        note(f"sampling {variant.sample_grid.size:,} states ({plan.n_poses:,} observations) "
+             f"with {executor.n_workers} worker(s){executor.where}")
         recipe = Recipe(variant.system, variant.dynamics, variant.sensor, variant.policy, plan)
-        total = variant.sample_grid.size
-        with reporter.task(f"sampling {variant.name}", total=total, unit="states",
-                           completed=int(done.sum()) * plan.poses_per_batch * plan.per_pose) as advance, \
-                store.writer() as fh:
+        stored = sum(plan.rows(b).stop - plan.rows(b).start for b in np.flatnonzero(done)) * plan.per_pose
+        with reporter.task(f"sampling {variant.name}", total=variant.sample_grid.size, unit="states",
+                           completed=stored) as advance, store.writer() as fh:
             def on_result(batch, f, u, diag):
-                rows = plan.rows(batch)
-                store.write(fh, batch, rows, f, u, diag)
+                store.write(fh, batch, f, u, diag)
                 advance(f.shape[0] * f.shape[1])
 
             executor.run(recipe, todo, on_result)
@@ -159,8 +112,9 @@ def verify(loaded: LoadedSpec, out: Path, workers: int | None = None, variants: 
     from .results import write_results
 
     reporter = reporter or Reporter(enabled=False)
-    executor = executor or Executor(workers=workers)
-    out.mkdir(parents=True, exist_ok=True)
+    executor = executor or LocalExecutor(workers=workers)
+    with disk_errors(out):
+        out.mkdir(parents=True, exist_ok=True)
     chosen = [loaded.variants[v] for v in (variants or loaded.variants)]
     results = []
     for variant in chosen:
