@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from .errors import UserError
+from .files import os_reason
 
 
 class RunLock:
@@ -15,9 +16,12 @@ class RunLock:
         self._fh = None
 
     def __enter__(self) -> "RunLock":
-        self.folder.mkdir(parents=True, exist_ok=True)
         path = self.folder / ".lock"
-        self._fh = open(path, "a+")
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            self._fh = open(path, "a+")
+        except OSError as exc:
+            raise _unwritable(exc, self.folder) from None
         try:
             fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -26,13 +30,25 @@ class RunLock:
             self._fh.close()
             raise UserError(f"{self.folder} is in use by another visreach run ({holder}); "
                             "wait for it to finish or pass another --out") from None
-        self._fh.seek(0)
-        self._fh.truncate()
-        self._fh.write(f"pid {os.getpid()}\n")
-        self._fh.flush()
+        try:
+            self._fh.seek(0)
+            self._fh.truncate()
+            self._fh.write(f"pid {os.getpid()}\n")
+            self._fh.flush()
+        except OSError as exc:
+            self.__exit__()
+            raise _unwritable(exc, self.folder) from None
         return self
 
     def __exit__(self, *exc) -> None:
         if self._fh:
-            fcntl.flock(self._fh, fcntl.LOCK_UN)
-            self._fh.close()
+            fh, self._fh = self._fh, None
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            try:
+                fh.close()
+            except OSError:  # the pid line could not be flushed (a full disk): nothing to keep
+                pass
+
+
+def _unwritable(exc: OSError, folder: Path) -> UserError:
+    return UserError(f"--out {folder}: cannot write there ({os_reason(exc)})")

@@ -1,13 +1,11 @@
 """The run's outputs: results.h5 (documented in docs/results.md) and summary.json.
 
-Every file is written under a temporary name and renamed into place, so a half-written output is
-never left under its final name.
+Both are written with core.files (whole or not at all; a full disk is a user error naming the file).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import platform
 from pathlib import Path
 
@@ -15,60 +13,51 @@ import h5py
 import numpy as np
 
 from .. import __version__
+from .files import atomic_h5, atomic_write
 from .loader import LoadedSpec
 
 RESULTS_FORMAT = 1
 
 
-def atomic_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
-
-
 def write_results(loaded: LoadedSpec, results: list, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    _write_h5(loaded, results, out / "results.h5")
-    summary = summarize(loaded, results)
-    tmp = atomic_path(out / "summary.json")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    tmp.replace(out / "summary.json")
+    atomic_h5(out / "results.h5", lambda fh: _fill_h5(loaded, results, fh))
+    atomic_write(out / "summary.json", json.dumps(summarize(loaded, results), indent=2) + "\n")
 
 
-def _write_h5(loaded: LoadedSpec, results: list, path: Path) -> None:
-    tmp = atomic_path(path)
-    with h5py.File(tmp, "w") as fh:
-        fh.attrs["format"] = RESULTS_FORMAT
-        fh.attrs["spec_name"] = loaded.name
-        fh.attrs["visreach_version"] = __version__
-        fh.attrs["variants"] = json.dumps([r.variant.name for r in results])
-        for r in results:
-            g = fh.create_group(r.variant.name)
-            v = r.variant
-            for a in v.grid.axes:
-                ds = g.create_dataset(f"grid/{a.name}", data=a.nodes)
-                ds.attrs.update(unit=a.unit, label=a.label, periodic=a.periodic)
-            for a in v.sample_grid.axes:
-                g.create_dataset(f"sample_grid/{a.name}", data=a.nodes)
-            opts = dict(compression="gzip", compression_opts=1, shuffle=True)
-            g.create_dataset("value", data=r.solution.value, **opts)
-            g.create_dataset("tube", data=r.failing, **opts)
-            g.create_dataset("target", data=r.target.astype(np.float32), **opts)
-            if r.obstacle is not None:
-                g.create_dataset("obstacle", data=r.obstacle.astype(np.float32), **opts)
-            g.create_dataset("controls", data=r.sampled["controls"], **opts)
-            g["controls"].attrs["names"] = json.dumps(list(v.system.controls))
-            g.create_dataset("field", data=r.sampled["field"].astype(np.float32), **opts)
-            for key, values in r.sampled.items():
-                if key.startswith("diagnostics/"):
-                    g.create_dataset(key, data=values, **opts)
-            for t, snap in sorted(r.solution.snapshots.items()):
-                ds = g.create_dataset(f"snapshots/{len(g.get('snapshots', {}))}", data=snap, **opts)
-                ds.attrs["time"] = t
-            g.attrs.update(
-                mode=v.spec.analysis.type, horizon=v.spec.analysis.horizon, time_reached=r.solution.time,
-                steps=r.solution.steps, stop_reason=r.solution.stop_reason, volume_fraction=r.volume_fraction,
-                states=json.dumps(list(v.system.states)),
-            )
-    tmp.replace(path)
+def _fill_h5(loaded: LoadedSpec, results: list, fh: "h5py.File") -> None:
+    fh.attrs["format"] = RESULTS_FORMAT
+    fh.attrs["spec_name"] = loaded.name
+    fh.attrs["visreach_version"] = __version__
+    fh.attrs["variants"] = json.dumps([r.variant.name for r in results])
+    for r in results:
+        g = fh.create_group(r.variant.name)
+        v = r.variant
+        for a in v.grid.axes:
+            ds = g.create_dataset(f"grid/{a.name}", data=a.nodes)
+            ds.attrs.update(unit=a.unit, label=a.label, periodic=a.periodic)
+        for a in v.sample_grid.axes:
+            g.create_dataset(f"sample_grid/{a.name}", data=a.nodes)
+        opts = dict(compression="gzip", compression_opts=1, shuffle=True)
+        g.create_dataset("value", data=r.solution.value, **opts)
+        g.create_dataset("tube", data=r.failing, **opts)
+        g.create_dataset("target", data=r.target.astype(np.float32), **opts)
+        if r.obstacle is not None:
+            g.create_dataset("obstacle", data=r.obstacle.astype(np.float32), **opts)
+        g.create_dataset("controls", data=r.sampled["controls"], **opts)
+        g["controls"].attrs["names"] = json.dumps(list(v.system.controls))
+        g.create_dataset("field", data=r.sampled["field"].astype(np.float32), **opts)
+        for key, values in r.sampled.items():
+            if key.startswith("diagnostics/"):
+                g.create_dataset(key, data=values, **opts)
+        for t, snap in sorted(r.solution.snapshots.items()):
+            ds = g.create_dataset(f"snapshots/{len(g.get('snapshots', {}))}", data=snap, **opts)
+            ds.attrs["time"] = t
+        g.attrs.update(
+            mode=v.spec.analysis.type, horizon=v.spec.analysis.horizon, time_reached=r.solution.time,
+            steps=r.solution.steps, stop_reason=r.solution.stop_reason, volume_fraction=r.volume_fraction,
+            states=json.dumps(list(v.system.states)),
+        )
 
 
 def summarize(loaded: LoadedSpec, results: list) -> dict:

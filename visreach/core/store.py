@@ -1,124 +1,216 @@
-"""The field store: one HDF5 file per sampled field, named by a hash of everything that determines it.
+"""The field store: one HDF5 file per sampled field, named by the field's key (sampling.identity).
 
-Batches are written as they finish and marked done only after their data is flushed, so a run that
-is interrupted resumes from what it had, and a re-solve (or another variant with the same system,
-sensor and policy) reuses the field without sampling again.
+Batches are written as they finish and marked done, with a SHA-256 digest of their data, only after
+that data is flushed. So a run that is interrupted resumes from what it had, a re-solve reuses the
+field without sampling again, and a batch whose bytes changed on disk (a bad sector, a stray write)
+is found on reuse and sampled again, never used. A file that cannot be opened or read is set aside
+under another name (kept for a look) and sampled afresh. The file's full size is reserved on disk
+when it is created: a full disk is then a clear error up front, not a crash halfway.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
+import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Callable
 
 import h5py
 import numpy as np
 
 from .errors import UserError
+from .files import disk_error, disk_errors
+from .sampling.identity import STORE_FORMAT, FieldId
+from .sampling.plan import Plan
 
-FORMAT = 1
-
-
-def file_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _files_in(value: Any, base: Path) -> Iterable[Path]:
-    """Every string in a config that names an existing file: its content is part of the key."""
-    if isinstance(value, dict):
-        for v in value.values():
-            yield from _files_in(v, base)
-    elif isinstance(value, (list, tuple)):
-        for v in value:
-            yield from _files_in(v, base)
-    elif isinstance(value, (str, Path)) and str(value) and len(str(value)) < 4096:
-        p = Path(value)
-        p = p if p.is_absolute() else base / p
-        try:
-            if p.is_file():
-                yield p
-        except OSError:
-            return
-
-
-def field_key(material: dict, spec_dir: Path) -> tuple[str, dict]:
-    files = sorted({str(p.resolve()): file_digest(p) for p in _files_in(material, spec_dir)}.items())
-    material = dict(material, files=files, store_format=FORMAT)
-    text = json.dumps(material, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:20], material
+Log = Callable[[str], None]
+DIGEST = 32  # bytes of SHA-256
 
 
 @dataclass
 class FieldStore:
     path: Path
-    n_batches: int
-    shape: tuple[int, int]  # (poses, states per pose)
+    plan: Plan
     n_states: int
     n_controls: int
     diagnostics: tuple[str, ...]
     key: str
 
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.plan.n_poses, self.plan.per_pose)
+
+    @property
+    def n_batches(self) -> int:
+        return self.plan.n_batches
+
     @classmethod
-    def open(cls, directory: Path, key: str, material: dict, n_batches: int, shape: tuple[int, int],
-             n_states: int, n_controls: int, diagnostics: tuple[str, ...]) -> "FieldStore":
-        directory.mkdir(parents=True, exist_ok=True)
-        path = directory / f"field-{key}.h5"
-        store = cls(path, n_batches, shape, n_states, n_controls, tuple(diagnostics), key)
-        if path.exists():
-            try:
-                with h5py.File(path, "r") as fh:
-                    ok = fh.attrs.get("key") == key and fh["done"].shape == (n_batches,)
-            except (OSError, KeyError):
-                ok = False
-            if not ok:
-                # Damaged by a crash mid-write, or written by another version: keep it aside, start over.
-                path.replace(path.with_suffix(".h5.damaged"))
-        if not path.exists():
-            tmp = path.with_suffix(".h5.tmp")
-            with h5py.File(tmp, "w") as fh:
-                fh.attrs["key"] = key
-                fh.attrs["material"] = json.dumps(material, sort_keys=True, default=str)
-                fh.attrs["format"] = FORMAT
-                per = max(1, shape[0] // max(n_batches, 1))
-                chunk = (min(per, shape[0]), shape[1])
-                fh.create_dataset("field", shape + (n_states,), "f8", chunks=chunk + (n_states,))
-                fh.create_dataset("controls", shape + (n_controls,), "f8", chunks=chunk + (max(n_controls, 1),) if n_controls else None)
-                for name in diagnostics:
-                    fh.create_dataset(f"diagnostics/{name}", shape, "f8", chunks=chunk)
-                fh.create_dataset("done", (n_batches,), "u1")
-            tmp.replace(path)
+    def open(cls, directory: Path, fid: FieldId, plan: Plan, n_states: int, n_controls: int,
+             diagnostics: tuple[str, ...], log: Log = print) -> "FieldStore":
+        with disk_errors(directory):
+            directory.mkdir(parents=True, exist_ok=True)
+        store = cls(directory / f"field-{fid.key}.h5", plan, n_states, n_controls, tuple(diagnostics), fid.key)
+        if store.path.exists():
+            problem = store._problem()
+            if problem:
+                store._set_aside(problem, log)
+        if not store.path.exists():
+            store._create(fid)
         return store
 
-    def done(self) -> np.ndarray:
-        with h5py.File(self.path, "r") as fh:
-            return fh["done"][...].astype(bool)
+    # --- checking ------------------------------------------------------------------------
+
+    def _problem(self) -> str | None:
+        """Why the file cannot serve as this field's store, or None if its layout is right."""
+        try:
+            with h5py.File(self.path, "r") as fh:
+                if fh.attrs.get("key") != self.key or fh.attrs.get("format") != STORE_FORMAT:
+                    return "was written for another field or by another version"
+                expected = {name: shape for name, shape in self._datasets()}
+                for name, shape in expected.items():
+                    if fh[name].shape != shape:
+                        return f"has {name} of shape {fh[name].shape}, not {shape}"
+                fh["done"][...]
+                fh["digest"][...]
+        except Exception as exc:  # any failure to read it (HDF5 reports many kinds) makes it unusable
+            return f"cannot be read ({_first_line(exc)})"
+        return None
+
+    def done(self, log: Log = print) -> np.ndarray:
+        """Which batches are stored and intact. A batch whose digest does not match is sampled
+        again; the file as found is copied aside first, for a look."""
+        try:
+            with h5py.File(self.path, "r") as fh:
+                done = fh["done"][...].astype(bool)
+                digests = fh["digest"][...]
+                damaged = []
+                for b in np.flatnonzero(done):
+                    try:
+                        ok = bytes(digests[b]) == self._digest(self._batch(fh, b))
+                    except Exception:  # an unreadable chunk
+                        ok = False
+                    if not ok:
+                        damaged.append(int(b))
+        except Exception as exc:
+            self._set_aside(f"cannot be read ({_first_line(exc)})", log)
+            return np.zeros(self.n_batches, bool)
+        if damaged:
+            copy = self._aside_name()
+            try:
+                shutil.copy2(self.path, copy)
+                kept = f"the file as found is kept as {copy.name}"
+            except OSError as exc:
+                kept = f"no copy kept ({disk_error(exc, copy)})"
+            shown = ", ".join(map(str, damaged[:10])) + (", ..." if len(damaged) > 10 else "")
+            log(f"note: {self.path}: {len(damaged)} of {self.n_batches} stored batches fail their checksum "
+                f"(batch {shown}); {kept}; sampling those batches again")
+            with disk_errors(self.path), h5py.File(self.path, "r+") as fh:
+                for b in damaged:
+                    fh["done"][b] = 0
+            done[damaged] = False
+        return done
+
+    # --- writing -------------------------------------------------------------------------
 
     def writer(self) -> "h5py.File":
-        return h5py.File(self.path, "r+")
+        with disk_errors(self.path):
+            return h5py.File(self.path, "r+")
 
-    @staticmethod
-    def write(fh: "h5py.File", batch: int, rows: slice, field: np.ndarray, controls: np.ndarray,
+    def write(self, fh: "h5py.File", batch: int, field: np.ndarray, controls: np.ndarray,
               diagnostics: dict[str, np.ndarray]) -> None:
-        fh["field"][rows] = field
-        if controls.size:
-            fh["controls"][rows] = controls
-        for name, values in diagnostics.items():
-            fh[f"diagnostics/{name}"][rows] = values
-        fh.flush()
-        fh["done"][batch] = 1
-        fh.flush()
+        arrays = {"field": field, "controls": controls, **{f"diagnostics/{k}": v for k, v in diagnostics.items()}}
+        arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}
+        rows = self.plan.rows(batch)
+        try:
+            for name, values in arrays.items():
+                if values.size:
+                    fh[name][rows] = values
+            fh.flush()
+            fh["digest"][batch] = np.frombuffer(self._digest(arrays), np.uint8)
+            fh["done"][batch] = 1
+            fh.flush()
+        except (OSError, RuntimeError) as exc:
+            raise disk_error(exc if isinstance(exc, OSError) else OSError(None, str(exc)), self.path) from None
 
     def read(self) -> dict[str, np.ndarray]:
-        with h5py.File(self.path, "r") as fh:
-            if not fh["done"][...].all():
-                raise UserError(f"{self.path}: the field is not complete")
-            out = {"field": fh["field"][...], "controls": fh["controls"][...]}
-            for name in self.diagnostics:
-                out[f"diagnostics/{name}"] = fh[f"diagnostics/{name}"][...]
+        try:
+            with h5py.File(self.path, "r") as fh:
+                if not fh["done"][...].all():
+                    raise UserError(f"{self.path}: the field is not complete")
+                out = {name: fh[name][...] for name, _ in self._datasets() if name not in ("done", "digest")}
+                digests = fh["digest"][...]
+        except OSError as exc:
+            raise UserError(f"{self.path}: cannot be read ({_first_line(exc)}); run again to sample it afresh") from None
+        for b in range(self.n_batches):
+            rows = self.plan.rows(b)
+            if bytes(digests[b]) != self._digest({k: v[rows] for k, v in out.items()}):
+                raise UserError(f"{self.path}: batch {b} changed on disk while this run used the store; "
+                                "run again to sample it afresh")
         return out
+
+    # --- internals -----------------------------------------------------------------------
+
+    def _datasets(self) -> list[tuple[str, tuple]]:
+        shape = self.shape
+        return ([("field", shape + (self.n_states,)), ("controls", shape + (self.n_controls,))]
+                + [(f"diagnostics/{d}", shape) for d in self.diagnostics]
+                + [("done", (self.n_batches,)), ("digest", (self.n_batches, DIGEST))])
+
+    def _batch(self, fh: "h5py.File", batch: int) -> dict[str, np.ndarray]:
+        rows = self.plan.rows(batch)
+        return {name: fh[name][rows] for name, _ in self._datasets() if name not in ("done", "digest")}
+
+    def _digest(self, arrays: dict[str, np.ndarray]) -> bytes:
+        h = hashlib.sha256()
+        for name in sorted(arrays):
+            h.update(name.encode())
+            h.update(np.ascontiguousarray(arrays[name], dtype=np.float64).tobytes())
+        return h.digest()
+
+    def _create(self, fid: FieldId) -> None:
+        need = sum(8 * int(np.prod(s)) for _, s in self._datasets()) + (1 << 16)
+        free = shutil.disk_usage(self.path.parent).free
+        if free < need:
+            raise UserError(f"no space left on device while writing {self.path}: the field needs "
+                            f"{need / 1e6:.1f} MB, {free / 1e6:.1f} MB are free")
+        tmp = self.path.with_suffix(".h5.tmp")
+        rows = self.plan.poses_per_batch
+        try:
+            with disk_errors(self.path):
+                with h5py.File(tmp, "w") as fh:
+                    fh.attrs["key"] = fid.key
+                    fh.attrs["material"] = fid.text
+                    fh.attrs["format"] = STORE_FORMAT
+                    for name, shape in self._datasets():
+                        dtype = "u1" if name in ("done", "digest") else "f8"
+                        # One chunk per batch: a damaged chunk then costs one batch, and the chunks
+                        # are all allocated now, so writing a batch never needs new space.
+                        chunks = ((min(rows, shape[0]),) + shape[1:]) if name not in ("done", "digest") else None
+                        dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+                        dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)
+                        fh.create_dataset(name, shape, dtype, chunks=chunks if all(shape) else None, dcpl=dcpl)
+                # Reserve the blocks: HDF5 leaves holes a full disk would only reveal later.
+                with open(tmp, "r+b") as raw:
+                    os.posix_fallocate(raw.fileno(), 0, os.fstat(raw.fileno()).st_size)
+                tmp.replace(self.path)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    def _aside_name(self) -> Path:
+        n = 1
+        while (aside := self.path.with_name(f"{self.path.name}.damaged{'' if n == 1 else f'-{n}'}")).exists():
+            n += 1
+        return aside
+
+    def _set_aside(self, problem: str, log: Log) -> None:
+        aside = self._aside_name()
+        with disk_errors(self.path):
+            self.path.replace(aside)
+        log(f"note: {self.path} {problem}; set aside as {aside.name}, sampling the field again")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
