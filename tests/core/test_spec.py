@@ -176,3 +176,14 @@ def test_merge_replaces_the_config_of_a_changed_plugin():
     assert merge(base, {"sensor": {"type": "b"}})["sensor"] == {"type": "b"}
     assert merge(base, {"sensor": {"config": {"y": 2}}})["sensor"] == {"type": "a", "config": {"x": 1, "y": 2}}
     assert merge(base, {"k": {"q": 3}})["k"] == {"p": 1, "q": 3}
+
+
+def test_the_reference_variant(tmp_path):
+    loaded = load_spec(write(tmp_path, GOOD))
+    assert loaded.reference is None and "report.reference" in loaded.reference_note
+    named = load_spec(write(tmp_path, GOOD + "report: {reference: weak}\n"))
+    assert named.reference == "weak" and named.reference_note is None
+    ideal = load_spec(write(tmp_path, GOOD.replace("  weak:", "  ideal:")))
+    assert ideal.reference == "ideal"
+    (issue,) = errors(tmp_path, GOOD + "report: {reference: idael}\n")
+    assert issue.path == "report.reference" and "no variant named 'idael'" in issue.message and issue.line == 18

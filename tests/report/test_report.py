@@ -52,11 +52,20 @@ def test_report_html_is_self_contained(weak_run):
     assert 'id="load-check"' in text
 
 
-def test_estimate_rule():
+def test_estimates_are_what_the_policy_declares(weak_run):
+    """Only `Policy.state_estimates(config)` says which diagnostic estimates which state: no
+    guessing from names, and nothing for a run whose policy is not known."""
+    from visreach.plugins.policies.tiny_taxinet import TinyTaxiNetPolicy
+
+    loaded, _, out = weak_run
     grid = Grid((Axis("px", -1, 1, 3, unit="m"), Axis("theta", -1, 1, 3, unit="deg")))
     z = np.zeros((3, 3))
-    d = VariantData("v", grid, grid, z > 0, z, z, "brt", 1.0, diagnostics={"px": z, "theta_est": z, "other": z})
-    assert estimate_map(d) == {"px": "px", "theta_est": "theta"}
+    diags = {"px": z, "theta_est": z, "cte": z, "he": z}
+    d = VariantData("v", grid, grid, z > 0, z, z, "brt", 1.0, diagnostics=diags)
+    assert estimate_map(d) == {}
+    d.variant = loaded.base  # state-feedback: it estimates nothing
+    assert estimate_map(d) == {}
+    assert TinyTaxiNetPolicy.state_estimates(None) == {"cte": "px", "he": "theta"}
 
 
 def test_results_h5_round_trip(weak_run):
@@ -96,7 +105,9 @@ def test_error_maps_measure_estimate_minus_truth():
     diags = {"cte": px + 0.5, "he": th - 2 * (px > 0)}  # cte off by 0.5 m everywhere; he off by 2 deg right of 0
 
     class Policy:
-        state_estimates = {"cte": "px", "he": "theta"}
+        @classmethod
+        def state_estimates(cls, config):
+            return {"cte": "px", "he": "theta"}
 
     class Choice:
         class registration:

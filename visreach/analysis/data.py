@@ -126,38 +126,11 @@ def from_h5(path: Path, loaded=None) -> dict[str, VariantData]:
 
 
 def estimate_map(data: VariantData) -> dict[str, str]:
-    """Diagnostics that estimate a state: {diagnostic: state}.
-
-    The rule: the policy class (or its config) may declare `state_estimates = {"cte": "px", "he":
-    "theta"}` (a mapping named `estimates` is read too), or a classmethod
-    `state_estimates_for(config)` returning one; otherwise a diagnostic whose name is a state
-    (or `<state>_est`, `<state>_hat`, `est_<state>`) estimates it.
-    """
-    from collections.abc import Mapping
-
+    """Diagnostics that estimate a state, {diagnostic: state}, as the policy declares them
+    (`Policy.state_estimates(config)`); none when the variant's policy is not known."""
+    if data.variant is None:
+        return {}
+    choice = data.variant.policy
+    declared = choice.registration.cls.state_estimates(choice.config)
     states = data.grid.names
-    declared = {}
-    if data.variant is not None:
-        cls, config = data.variant.policy.registration.cls, data.variant.policy.config
-        method = getattr(cls, "state_estimates_for", None)
-        if callable(method):
-            try:
-                value = method(config)
-            except Exception:  # a policy's own bug must not take the report down
-                value = None
-            if isinstance(value, Mapping):
-                declared = {str(k): str(v) for k, v in value.items()}
-        for holder in (config, cls):
-            for attr in ("state_estimates", "estimates"):
-                value = getattr(holder, attr, None)
-                if isinstance(value, Mapping) and not declared:
-                    declared = {str(k): str(v) for k, v in value.items()}
-    found = {}
-    for diag in data.diagnostics:
-        if diag in declared and declared[diag] in states:
-            found[diag] = declared[diag]
-            continue
-        for s in states:
-            if diag in (s, f"{s}_est", f"{s}_hat", f"est_{s}", f"{s}_estimate"):
-                found[diag] = s
-    return found
+    return {str(d): str(s) for d, s in declared.items() if d in data.diagnostics and s in states}

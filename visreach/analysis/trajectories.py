@@ -132,13 +132,13 @@ def simulate(variant, x0: np.ndarray, horizon: float | None = None, dt: float = 
 
 
 def topdown_axes(variant=None, grid=None) -> tuple[str, str]:
-    """The plane to draw trajectories on: the sensor's pose position states when it names them
-    (sapien-runway: pose.x, pose.y), else the first two states with the same unit, else the first two."""
+    """The plane to draw trajectories on: the sensor's pose position (its `pose_states()`, x and y),
+    else the first two states with the same unit, else the first two."""
     names = tuple(grid.names if grid is not None else variant.system.states)
     if variant is not None:
-        pose = getattr(variant.sensor.config, "pose", None)
-        if pose is not None and getattr(pose, "x", None) in names and getattr(pose, "y", None) in names:
-            return pose.x, pose.y
+        pose = tuple(variant.sensor.registration.cls.pose_states(variant.sensor.config))
+        if len(pose) >= 2 and pose[0] in names and pose[1] in names:
+            return pose[0], pose[1]
     if grid is not None:
         for i, a in enumerate(grid.axes):
             for b in grid.axes[i + 1:]:

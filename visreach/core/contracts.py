@@ -67,6 +67,12 @@ class Dynamics(Plugin):
 
 
 class Sensor(Plugin):
+    @classmethod
+    def pose_states(cls, config: BaseModel) -> tuple[str, ...]:
+        """The states that place the camera with this config, (x, y, heading) on the ground plane,
+        or () when the observation has no such pose (the default); the report draws rollouts on x-y."""
+        return ()
+
     def observe(self, states: np.ndarray) -> np.ndarray:
         """states [B, k] over `system.depends_on` -> observations [B, ...]; deterministic."""
         raise NotImplementedError
@@ -85,6 +91,12 @@ class Policy(Plugin):
     def diagnostics_for(cls, config: BaseModel) -> tuple[str, ...]:
         """Names of the diagnostics `act` returns with this config; default: the class's `diagnostics`."""
         return tuple(cls.diagnostics)
+
+    @classmethod
+    def state_estimates(cls, config: BaseModel) -> Mapping[str, str]:
+        """{diagnostic: state} for the diagnostics that estimate a state with this config (the
+        report maps their error); default: none."""
+        return {}
 
     def encode(self, observations: np.ndarray) -> np.ndarray:
         """observations [B, ...] -> features [B, ...], computed once per rendered image; default: as is.

@@ -26,6 +26,7 @@ from .sets import obstacle_items
 from .spec import SPEC_VERSION, PluginRef, SensorRef, SetSourceRef, Spec, SystemSpec
 
 BASE_VARIANT = "nominal"
+DEFAULT_REFERENCE = "ideal"  # the reference variant when the spec names none in report.reference
 # Bytes per solve-grid node while solving: value, field, level sets and scratch, in float64.
 BYTES_PER_NODE = 8 * 24
 
@@ -76,6 +77,23 @@ class LoadedSpec:
     @property
     def name(self) -> str:
         return self.base.spec.name
+
+    @property
+    def reference(self) -> str | None:
+        """The reference variant: report.reference, else the variant named ideal; None if neither."""
+        named = self.base.spec.report.reference
+        if named is not None:
+            return named
+        return DEFAULT_REFERENCE if DEFAULT_REFERENCE in self.variants else None
+
+    @property
+    def reference_note(self) -> str | None:
+        """Why there is no reference variant, for the report and the log; None when there is one."""
+        if self.reference is not None:
+            return None
+        return (f"No reference variant: the spec sets no report.reference and has no variant named "
+                f"{DEFAULT_REFERENCE!r}, so vision-induced failures (a variant's tube minus the reference's) are "
+                "not computed. Add a variant with the true state (a state sensor) and name it in report.reference.")
 
 
 @dataclass
@@ -147,9 +165,17 @@ def resolve(located: Located, overrides=(), registry: Registry | None = None, sp
             variant = _variant(name, merged, prefix, override, spec_dir, registry, out)
             if variant is not None:
                 variants[name] = variant
+    if base is not None:
+        _check_reference(base.spec.report.reference, [BASE_VARIANT, *raw_variants], out)
     if out.issues:
         raise SpecError(out.issues)
     return LoadedSpec(located.file, spec_dir, variants, tuple(overrides))
+
+
+def _check_reference(reference: str | None, names: list[str], out: _Collector) -> None:
+    if reference is not None and reference not in names:
+        out.add(("report", "reference"), f"no variant named {reference!r} (variants: {', '.join(map(str, names))})",
+                reference, True)
 
 
 def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:

@@ -121,6 +121,10 @@ class AnalysisSpec(Model):
 
 class ReportSpec(Model):
     slices: list[SliceSpec] = Field(default_factory=list, description="Planes on which to draw the tube.")
+    reference: str | None = Field(
+        None, description="The variant that sees the true state (the reference controller): vision-induced "
+        "failures are the other variants' tubes minus its tube. Default: the variant named ideal, if there is one.",
+    )
 
 
 class Spec(Model):

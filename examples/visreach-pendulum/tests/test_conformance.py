@@ -27,7 +27,7 @@ def test_policy_conforms(system):
     finally:
         camera.close()
     check_policy(MomentsPolicy, {"gains": {"angle": 20, "rate": 5}}, system, STATES, images,
-                 invalid=[{"rate": "nope"}, {"threshold": 300}, {"gains": {"angle": 1, "rat": 2}}])
+                 invalid=[{"rate": "nope"}, {"angle": "nope"}, {"threshold": 300}, {"gains": {"angle": 1, "rat": 2}}])
 
 
 def test_dynamics_conforms(system):

@@ -32,6 +32,9 @@ def test_verify_the_spec_on_a_small_grid(tmp_path, visreach_cli):
     glare, nominal = variants["glare"]["tube_volume_fraction"], variants["nominal"]["tube_volume_fraction"]
     assert glare > nominal                          # the glare spot makes more states fail
     assert (out / "slices").is_dir()
+    # the policy declares that theta_est estimates theta, so the report maps the estimate's error
+    report = json.loads((out / "report.json").read_text())
+    assert {e["variant"] for e in report["error_maps"]} == {"nominal", "glare"}
 
 
 def test_a_misspelt_camera_key_is_a_spec_error_with_its_place(tmp_path, visreach_cli):

@@ -57,9 +57,25 @@ class PoseColumns(BaseModel):
     y: str
     heading: str
 
+    @property
+    def states(self) -> tuple[str, str, str]:
+        return (self.x, self.y, self.heading)
+
     @model_validator(mode="after")
     def _distinct(self):
         names = [self.x, self.y, self.heading]
         if len(set(names)) != 3:
             raise ValueError(f"pose state names must be distinct, got {names}")
         return self
+
+
+def pose_columns(sensor: str, pose: PoseColumns, system) -> tuple[str, ...]:
+    """The sensor's input columns (`depends_on`), or a UserError at `sensor.depends_on` if they lack the pose."""
+    columns = tuple(system.depends_on) or tuple(system.states)
+    missing = [n for n in pose.states if n not in columns]
+    if missing:
+        raise UserError(
+            f"sensor.depends_on: {sensor} needs the pose states {', '.join(missing)} in depends_on "
+            f"(got {list(columns)}); list them in sensor.depends_on or rename them with sensor.config.pose"
+        )
+    return columns

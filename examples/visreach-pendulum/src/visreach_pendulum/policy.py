@@ -32,6 +32,7 @@ class MomentsConfig(BaseModel):
     gains: MomentsGains = Field(default_factory=MomentsGains, description="PD gains of the law")
     max_torque: float = Field(6.0, gt=0, description="the torque saturates at +-max_torque (N m)")
     rate: str = Field("omega", description="state holding the angular rate (rad/s)")
+    angle: str = Field("theta", description="state the estimate theta_est estimates (rad from upright)")
 
 
 class MomentsPolicy(Policy):
@@ -42,9 +43,14 @@ class MomentsPolicy(Policy):
     diagnostics = ("theta_est",)
 
     @classmethod
+    def state_estimates(cls, config: MomentsConfig) -> dict[str, str]:
+        return {"theta_est": config.angle}
+
+    @classmethod
     def check(cls, config: MomentsConfig, system: System) -> None:
-        if config.rate not in system.states:
-            raise UserError(f"policy.config.rate: {config.rate!r} is not a state ({', '.join(system.states)})")
+        for key in ("rate", "angle"):
+            if getattr(config, key) not in system.states:
+                raise UserError(f"{key}: {getattr(config, key)!r} is not a state ({', '.join(system.states)})")
         if len(system.controls) != 1:
             raise UserError(f"policy: the law gives one torque, but the system has {len(system.controls)} "
                             f"controls ({', '.join(system.controls) or 'none'})")

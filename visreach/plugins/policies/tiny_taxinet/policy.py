@@ -53,8 +53,11 @@ class TinyTaxiNetPolicy(EstimatorPolicy):
     name = "tiny-taxinet"
     Config = TinyTaxiNetConfig
     diagnostics = OUTPUTS
-    # Which state each estimate estimates, for the report's estimation-error maps.
-    state_estimates = {"cte": "px", "he": "theta"}
+
+    @classmethod
+    def state_estimates(cls, config) -> dict[str, str]:
+        """cte estimates the cross-track error px, he the heading error theta (the taxinet states)."""
+        return {"cte": "px", "he": "theta"}
 
     @classmethod
     def load_network(cls, config: TinyTaxiNetConfig, system: System):

@@ -10,19 +10,8 @@ from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
 from visreach.worlds.layout import load_layout
 
-from ..sapien_common import is_no_device, no_device_error, pose_of
+from ..sapien_common import is_no_device, no_device_error, pose_columns, pose_of
 from .config import IndoorSensorConfig
-
-def _columns(config: IndoorSensorConfig, system: System) -> tuple[str, ...]:
-    columns = tuple(system.depends_on) or tuple(system.states)
-    missing = [n for n in (config.pose.x, config.pose.y, config.pose.heading) if n not in columns]
-    if missing:
-        raise UserError(
-            f"sapien-indoor: the sensor needs the pose states {', '.join(missing)} in depends_on "
-            f"(got {list(columns)}); list them in sensor.depends_on or rename them with sensor.config.pose"
-        )
-    return columns
-
 
 class IndoorSensor(Sensor):
     """RGB images [B, H, W, 3] uint8 from a camera on a ground robot in an office.
@@ -37,8 +26,12 @@ class IndoorSensor(Sensor):
     Config = IndoorSensorConfig
 
     @classmethod
+    def pose_states(cls, config: IndoorSensorConfig) -> tuple[str, ...]:
+        return config.pose.states
+
+    @classmethod
     def check(cls, config: IndoorSensorConfig, system: System) -> None:
-        _columns(config, system)
+        pose_columns(cls.name, config.pose, system)
         layout = load_layout(config.layout)
         unknown = [m for m in config.materials if m not in layout.materials]
         if unknown:
@@ -46,7 +39,7 @@ class IndoorSensor(Sensor):
 
     def __init__(self, config: IndoorSensorConfig, system: System):
         super().__init__(config, system)
-        self.columns = _columns(config, system)
+        self.columns = pose_columns(self.name, config.pose, system)
         self._ix = self.columns.index(config.pose.x)
         self._iy = self.columns.index(config.pose.y)
         self._ih = self.columns.index(config.pose.heading)
@@ -54,10 +47,6 @@ class IndoorSensor(Sensor):
         self.layout = load_layout(config.layout)
         self._scene = None
         self._scene = _make_scene(self.layout, config)
-
-    @property
-    def image_shape(self) -> tuple[int, int, int]:
-        return (self.config.camera.height, self.config.camera.width, 3)
 
     @property
     def scene(self):

@@ -11,7 +11,7 @@ from visreach import __version__
 from visreach.core.contracts import Sensor, System
 from visreach.core.errors import UserError
 
-from ..sapien_common import is_no_device, no_device_error, pose_of
+from ..sapien_common import is_no_device, no_device_error, pose_columns, pose_of
 from .config import RunwaySensorConfig
 
 # Bump when the scene, its lighting or the image pipeline changes what a state renders to: the
@@ -39,26 +39,23 @@ class RunwaySensor(Sensor):
     Config = RunwaySensorConfig
     version = f"{__version__}+scene{SCENE_VERSION}.sapien{_sapien_version()}"
 
+    @classmethod
+    def pose_states(cls, config: RunwaySensorConfig) -> tuple[str, ...]:
+        return config.pose.states
+
+    @classmethod
+    def check(cls, config: RunwaySensorConfig, system: System) -> None:
+        pose_columns(cls.name, config.pose, system)
+
     def __init__(self, config: RunwaySensorConfig, system: System):
         super().__init__(config, system)
-        columns = tuple(system.depends_on) or tuple(system.states)
-        missing = [n for n in (config.pose.x, config.pose.y, config.pose.heading) if n not in columns]
-        if missing:
-            raise UserError(
-                f"sapien-runway: the sensor needs the pose states {', '.join(missing)} in depends_on "
-                f"(got {list(columns)}); list them in sensor.depends_on or rename them with sensor.config.pose"
-            )
-        self.columns = columns
+        self.columns = columns = pose_columns(self.name, config.pose, system)
         self._ix = columns.index(config.pose.x)
         self._iy = columns.index(config.pose.y)
         self._ih = columns.index(config.pose.heading)
         self._heading_scale = math.pi / 180.0 if config.heading_unit == "deg" else 1.0
         self._scene = None
         self._scene = _make_scene(config)
-
-    @property
-    def image_shape(self) -> tuple[int, int, int]:
-        return (self.config.camera.height, self.config.camera.width, 3)
 
     def observe(self, states: np.ndarray) -> np.ndarray:
         if self._scene is None:
