@@ -106,10 +106,10 @@ def test_bad_model_files(tmp_path, affine):
         make(tmp_path, model="models/missing.pt", estimates=["a"], law={"phi": "a"})
     assert str(tmp_path / "models" / "missing.pt") in str(e.value)
     torch.save(TinyTaxiNet().state_dict(), tmp_path / "sd.pt")
-    with pytest.raises(UserError, match=r"sd\.pt is not a TorchScript network.*built-in architecture"):
+    with pytest.raises(UserError, match=r"sd\.pt is not a TorchScript archive but a pickle.*built-in architecture"):
         make(tmp_path, model="sd.pt", estimates=["a"], law={"phi": "a"})
     (tmp_path / "junk.pt").write_bytes(b"junk")
-    with pytest.raises(UserError, match=r"junk\.pt is not a TorchScript network"):
+    with pytest.raises(UserError, match=r"junk\.pt is not a TorchScript archive"):
         make(tmp_path, model="junk.pt", estimates=["a"], law={"phi": "a"})
 
 
