@@ -236,3 +236,22 @@ def test_validate_loads_no_torchscript(tmp_path, monkeypatch):
     TorchEstimatorPolicy.check(config, system)
     with pytest.raises(UserError, match="validate loaded"):
         TorchEstimatorPolicy(config, system)  # building the policy (verify) does load it
+
+
+def test_safetensors_weights_load_like_a_state_dict(tmp_path):
+    from safetensors.torch import save_file
+
+    from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy
+
+    net = TinyTaxiNet()
+    torch.save(net.state_dict(), tmp_path / "w.pt")
+    save_file(net.state_dict(), str(tmp_path / "w.safetensors"))
+    system = System(states=("px", "py", "theta"), controls=("phi",), parameters={}, dynamics={}, spec_dir=tmp_path,
+                    depends_on=("px", "py", "theta"))
+    images = torch.randint(0, 256, (3, 128, 256, 3), dtype=torch.uint8).numpy()
+    states = torch.zeros(3, 3).numpy()
+    a, b = (TinyTaxiNetPolicy(TinyTaxiNetPolicy.Config(weights=w), system).run(images, states) for w in ("w.pt", "w.safetensors"))
+    assert (a.controls == b.controls).all() and a.controls.std() > 0
+    (tmp_path / "bad.safetensors").write_bytes(b"not safetensors")
+    with pytest.raises(UserError, match=r"bad\.safetensors cannot be read as a safetensors file"):
+        TinyTaxiNetPolicy.check(TinyTaxiNetPolicy.Config(weights="bad.safetensors"), system)

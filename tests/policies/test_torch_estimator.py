@@ -9,7 +9,6 @@ from pydantic import ValidationError
 
 from visreach.core.contracts import System
 from visreach.core.errors import UserError
-from visreach.plugins.policies import estimator
 from visreach.plugins.policies.estimator import TorchEstimatorPolicy
 from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy
 
@@ -141,9 +140,11 @@ def test_config_validation(tmp_path):
 
 
 def test_registered_by_hookimpl():
+    from visreach.plugins import policies
+
     got = []
-    estimator.register_policies(got.append)
-    assert got == [TorchEstimatorPolicy] and TorchEstimatorPolicy.name == "torch-estimator"
+    policies.register_policies(got.append)
+    assert [d.load() for d in got] == [TorchEstimatorPolicy] and got[0].name == TorchEstimatorPolicy.name == "torch-estimator"
 
 
 def test_exported_program_model(tmp_path):

@@ -6,18 +6,14 @@ law gives the controls.
 - `models.py`: model files, their formats and loading them without running their code;
 - `pt2.py`: inspecting an exported program before torch reads it;
 - `preprocess.py`: the built-in preprocessing.
-"""
 
-from visreach.core.hookspecs import hookimpl
+`torch-estimator` is registered by import path in `visreach.plugins.policies`, so that registering
+it imports no torch.
+"""
 
 from .models import load_model, load_state_dict, resolve_path
 from .policy import EstimatorConfig, EstimatorPolicy
 from .torch_estimator import TorchEstimatorConfig, TorchEstimatorPolicy
-
-
-@hookimpl
-def register_policies(register):
-    register(TorchEstimatorPolicy)
 
 
 __all__ = [
@@ -27,6 +23,5 @@ __all__ = [
     "TorchEstimatorPolicy",
     "load_model",
     "load_state_dict",
-    "register_policies",
     "resolve_path",
 ]
