@@ -184,7 +184,7 @@ def _attach_commands() -> None:
                 raise
 
 
-COMMAND_MODULES = ("visreach.cli.analysis_commands", "visreach.cli.explain")
+COMMAND_MODULES = ("visreach.cli.analysis_commands", "visreach.cli.explain", "visreach.cli.mitigation")
 
 
 def main(argv: list[str] | None = None) -> None:

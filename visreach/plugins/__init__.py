@@ -12,6 +12,7 @@ BUILTINS = (
     "visreach.plugins.policies",
     "visreach.plugins.policies.tiny_taxinet",
     "visreach.plugins.policies.waypoint_nav",
+    "visreach.plugins.policies.monitored",
     "visreach.plugins.solvers.levelset",
     "visreach.plugins.sets.layout",
 )

@@ -1,0 +1,60 @@
+"""Failure-driven retraining: fine-tunes on the failing train records only; never reads held-out ones."""
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from visreach.core.errors import UserError
+from visreach.core.loader import load_spec
+from visreach.mitigation.retrain import retrain
+
+from mitigation_helpers import IDEAL_GRID, SPECS, quiet
+
+
+def test_retraining_lowers_the_error_on_failing_states(camera_run, tmp_path):
+    loaded, _, _, data = camera_run
+    record = retrain(loaded.base, data, tmp_path / "w.pt", epochs=15, log=quiet)
+    before, after = record["rmse_on_failing_before"], record["rmse_on_failing_after"]
+    assert record["failing_records"] > 0
+    assert after["cte"] < before["cte"] and after["he"] < before["he"]
+    # the file is a plain state_dict that the tiny-taxinet policy loads
+    state = torch.load(tmp_path / "w.pt", weights_only=True)
+    assert set(state) == set(loaded.base.policy.create(loaded.base.system).network.state_dict())
+
+
+def test_held_out_records_are_never_read(camera_run, tmp_path):
+    loaded, _, _, data = camera_run
+    poisoned = tmp_path / "poisoned.h5"
+    poisoned.write_bytes(data.read_bytes())
+    with h5py.File(poisoned, "a") as fh:
+        held = fh["split"][...] == 1
+        assert held.any()
+        obs = fh["observations"][...]
+        obs[held] = 255 - obs[held]
+        fh["observations"][...] = obs
+        states = fh["states"][...]
+        states[held] = 1e6
+        fh["states"][...] = states
+    a = retrain(loaded.base, data, tmp_path / "a.pt", epochs=3, log=quiet)
+    b = retrain(loaded.base, poisoned, tmp_path / "b.pt", epochs=3, log=quiet)
+    wa, wb = torch.load(tmp_path / "a.pt", weights_only=True), torch.load(tmp_path / "b.pt", weights_only=True)
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert a["rmse_on_failing_after"] == b["rmse_on_failing_after"]
+
+
+def test_a_dataset_from_another_spec_is_refused(camera_run, tmp_path):
+    _, _, _, data = camera_run
+    other = load_spec(SPECS / "taxinet.yaml", IDEAL_GRID + ["sensor.config.time_of_day=21"])
+    with pytest.raises(UserError, match="other states, sensor or failure set"):
+        retrain(other.base, data, tmp_path / "w.pt", epochs=1, log=quiet)
+
+
+def test_a_policy_without_a_network_is_refused(ideal_run, tmp_path):
+    from visreach.mitigation.dataset import Options, export
+
+    loaded, _, out = ideal_run
+    data = tmp_path / "d.h5"
+    export(loaded, out, data, Options(variants=("nominal",), samples=60), log=quiet)
+    with pytest.raises(UserError, match="no torch network"):
+        retrain(loaded.base, data, tmp_path / "w.pt", epochs=1, log=quiet)

@@ -1,0 +1,132 @@
+"""Commands that turn a run's failures into a fix: dataset, train-monitor, retrain."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from ..core.errors import UserError
+
+
+def _load(spec: str, overrides):
+    from ..core.loader import load_spec
+
+    if not Path(spec).exists():
+        raise UserError(f"{spec}: no such spec file")
+    return load_spec(Path(spec), tuple(overrides))
+
+
+def _run_overrides(run_dir: Path, overrides) -> tuple:
+    if overrides:
+        return tuple(overrides)
+    try:
+        return tuple(json.loads((run_dir / "summary.json").read_text()).get("overrides") or ())
+    except (OSError, ValueError):
+        return ()
+
+
+class _Ticker:
+    """A progress line every few seconds, to a terminal or a log alike."""
+
+    def __init__(self, what: str, quiet: bool, every: float = 5.0):
+        self.what, self.quiet, self.every, self.t0, self.last = what, quiet, every, time.perf_counter(), 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if self.quiet or (now - self.last < self.every and done < total):
+            return
+        self.last = now
+        rate = done / max(now - self.t0, 1e-9)
+        left = (total - done) / rate if rate > 0 else float("nan")
+        click.echo(f"{self.what}: {done}/{total} ({rate:.0f}/s, about {left:.0f} s left)", err=True)
+
+
+set_option = click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                          help="Override a spec value, as the run was made (default: the run's own --set values).")
+
+
+@click.command()
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option("--run", "run", required=True, type=click.Path(file_okay=False), help="The finished verify run folder.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="The data set file to write (.h5).")
+@click.option("--variant", "variants", multiple=True, help="Variant(s) whose tube labels the data (default: nominal).")
+@click.option("--samples", type=click.IntRange(2, 10_000_000), default=2000, show_default=True,
+              help="Records per variant.")
+@click.option("--sampling", type=click.Choice(["balanced", "stratified"]), default="balanced", show_default=True,
+              help="balanced: half failing, half safe; stratified: in the proportion the grid holds them.")
+@click.option("--exclude-band", type=click.IntRange(0, 100), default=1, show_default=True,
+              help="Leave out states within this many cells of the tube's boundary.")
+@click.option("--held-out", type=click.FloatRange(0, 1, max_open=True), default=0.2, show_default=True,
+              help="Fraction of records kept apart for measuring (never trained on).")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of the state selection.")
+@click.option("--quiet", is_flag=True, help="No progress lines.")
+@set_option
+def dataset(spec, run, out, variants, samples, sampling, exclude_band, held_out, seed, quiet, overrides):
+    """Export BRT-labelled observations of a finished run, to train a monitor or retrain the network."""
+    from ..mitigation.dataset import Options, export
+
+    run_dir = Path(run)
+    loaded = _load(spec, _run_overrides(run_dir, overrides))
+    options = Options(variants=tuple(variants) or ("nominal",), samples=samples, sampling=sampling,
+                      exclude_band=exclude_band, held_out=held_out, seed=seed)
+    t0 = time.perf_counter()
+    result = export(loaded, run_dir, Path(out), options, log=click.echo, progress=_Ticker("dataset", quiet))
+    click.echo(f"dataset: {result['records']} records ({result['fails']} failing, {result['safe']} safe; "
+               f"{result['held_out']} held out) in {time.perf_counter() - t0:.1f} s -> {out}")
+
+
+@click.command("train-monitor")
+@click.argument("data", type=click.Path(dir_okay=False))
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="The monitor file to write (.pt).")
+@click.option("--epochs", type=click.IntRange(1, 10_000), default=60, show_default=True, help="Passes over the data.")
+@click.option("--threshold", type=click.FloatRange(0, 1), default=0.5, show_default=True,
+              help="Failure probability at which the precision and recall are measured.")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of initialisation and order.")
+@click.option("--quiet", is_flag=True, help="No progress lines.")
+def train_monitor(data, out, epochs, threshold, seed, quiet):
+    """Train the runtime monitor's failure classifier on a data set from `visreach dataset`."""
+    from ..mitigation.monitor_training import train
+
+    log = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))
+    record = train(Path(data), Path(out), epochs=epochs, seed=seed, threshold=threshold, log=log)
+    h = record["held_out"]
+    click.echo(f"train-monitor: held-out precision {h['precision']:.3f}, recall {h['recall']:.3f}, fires on "
+               f"{h['fires_on_safe']:.1%} of safe states ({record['held_out_records']} records) in "
+               f"{record['seconds']} s -> {out}")
+
+
+@click.command()
+@click.argument("spec", type=click.Path(dir_okay=False))
+@click.option("--data", required=True, type=click.Path(dir_okay=False), help="A data set from `visreach dataset`.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="The weights file to write (.pt).")
+@click.option("--variant", default="nominal", show_default=True, help="The variant whose policy is retrained.")
+@click.option("--original", type=click.Path(dir_okay=False), default=None,
+              help="The original training cache (npz with states and features) to mix in.")
+@click.option("--epochs", type=click.IntRange(1, 10_000), default=40, show_default=True, help="Passes over the data.")
+@click.option("--repeat", type=click.IntRange(1, 100), default=4, show_default=True,
+              help="How many times each failing record counts against one safe or original record.")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of the batch order.")
+@click.option("--quiet", is_flag=True, help="No progress lines.")
+@set_option
+def retrain(spec, data, out, variant, original, epochs, repeat, seed, quiet, overrides):
+    """Fine-tune the policy's network on the failures of a data set, labelled with their true states."""
+    from ..mitigation.retrain import retrain as run_retrain
+
+    loaded = _load(spec, overrides)
+    if variant not in loaded.variants:
+        raise UserError(f"--variant: no variant named {variant!r} (variants: {', '.join(loaded.variants)})")
+    log = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))
+    record = run_retrain(loaded.variants[variant], Path(data), Path(out), Path(original) if original else None,
+                         epochs=epochs, repeat=repeat, seed=seed, log=log)
+    click.echo(f"retrain: RMSE on failing states {record['rmse_on_failing_before']} -> "
+               f"{record['rmse_on_failing_after']} in {record['seconds']} s -> {out} (record {Path(out).with_suffix('.json')})")
+
+
+def register(cli) -> None:
+    for command in (dataset, train_monitor, retrain):
+        if command.name not in cli.commands:
+            cli.add_command(command)

@@ -1,0 +1,1 @@
+"""Fixing what a run found: BRT-labelled data, a runtime monitor, failure-driven retraining."""

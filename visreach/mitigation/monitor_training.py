@@ -1,0 +1,78 @@
+"""Train the runtime monitor's classifier on a BRT-labelled data set (`visreach dataset`).
+
+Trains on the data set's train split only; precision and recall are measured on its held-out split,
+on the states the tube says fail and on those it says are safe.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..core.errors import UserError
+from . import dataset
+
+
+def metrics(prob: np.ndarray, label: np.ndarray, threshold: float) -> dict:
+    """Precision and recall of `prob >= threshold` as a failure flag, and how often it fires on safe states."""
+    fires = prob >= threshold
+    tp = int((fires & label).sum())
+    fp = int((fires & ~label).sum())
+    fn = int((~fires & label).sum())
+    tn = int((~fires & ~label).sum())
+    return {"threshold": threshold, "precision": tp / max(tp + fp, 1), "recall": tp / max(tp + fn, 1),
+            "fires_on_safe": fp / max(fp + tn, 1), "accuracy": (tp + tn) / max(len(label), 1),
+            "counts": {"tp": tp, "fp": fp, "fn": fn, "tn": tn}}
+
+
+def train(data: Path, out: Path, epochs: int = 60, hidden: int = 64, lr: float = 2e-3, seed: int = 0,
+          threshold: float = 0.5, log: Callable[[str], None] = print) -> dict:
+    import torch
+
+    from ..plugins.policies import monitor_net
+
+    t0 = time.perf_counter()
+    train_set = dataset.read(data, split=0)
+    test_set = dataset.read(data, split=1)
+    if len(train_set.label) < 10 or train_set.label.all() or not train_set.label.any():
+        raise UserError(f"{data}: the train split needs both failing and safe records "
+                        f"(has {int(train_set.label.sum())} failing of {len(train_set.label)})")
+    shape = train_set.observations.shape[1:]
+    torch.manual_seed(seed)
+    x = monitor_net.features(train_set.observations, shape)
+    y = torch.as_tensor(train_set.label, dtype=torch.float32)
+    net = monitor_net.MonitorNet(x.shape[1], hidden)
+    net.mean.copy_(x.mean(0))
+    net.std.copy_(x.std(0).clamp_min(1e-3))
+    # Weigh the classes equally, so a stratified data set with few failures still learns them.
+    pos_weight = ((len(y) - y.sum()) / y.sum().clamp_min(1.0)).detach()
+    loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-4)
+    gen = torch.Generator().manual_seed(seed)
+    for epoch in range(epochs):
+        net.train()
+        order = torch.randperm(len(y), generator=gen)
+        for start in range(0, len(y), 128):
+            b = order[start:start + 128]
+            opt.zero_grad()
+            loss = loss_fn(net(x[b]), y[b])
+            loss.backward()
+            opt.step()
+        if (epoch + 1) % max(1, epochs // 6) == 0:
+            log(f"train-monitor: epoch {epoch + 1}/{epochs}, loss {loss.item():.4f}")
+    net.eval()
+    with torch.inference_mode():
+        p_train = torch.sigmoid(net(x)).numpy()
+        p_test = (torch.sigmoid(net(monitor_net.features(test_set.observations, shape))).numpy()
+                  if len(test_set.label) else np.zeros(0))
+    record = {"data": str(data), "spec_name": train_set.spec_name, "variants": list(train_set.variants),
+              "train_records": int(len(y)), "held_out_records": int(len(test_set.label)),
+              "epochs": epochs, "hidden": hidden, "lr": lr, "seed": seed,
+              "train": metrics(p_train, train_set.label, threshold),
+              "held_out": metrics(p_test, test_set.label, threshold), "seconds": round(time.perf_counter() - t0, 1)}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    monitor_net.save(out, net, shape, train_set.fingerprint, record)
+    return record

@@ -1,0 +1,137 @@
+"""Failure-driven retraining: fine-tune an estimator policy's network on the states where the closed
+loop failed, labelled with their true values, mixed with the original training data (Chakraborty,
+Gupta and Bansal 2024).
+
+Works for any policy that exposes a torch `network`, its `preprocess(observations, crop, name)` and the
+states its estimates estimate (`Policy.state_estimates`); writes a state_dict of the same architecture. Only
+the data set's train split is read: held-out records stay for measuring the result.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..core.errors import UserError
+from ..core.loader import Variant
+from . import dataset
+
+
+def estimated_states(policy) -> dict[str, str]:
+    """estimate name -> the state it estimates, as the policy declares it."""
+    mapping = type(policy).state_estimates(policy.config)
+    if not mapping:
+        raise UserError(f"policy {policy.name!r} does not say which states its estimates estimate "
+                        "(state_estimates), so its failures cannot be labelled for retraining")
+    return dict(mapping)
+
+
+def train_inputs(policy, records: dataset.Records, batch: int = 512):
+    """The network inputs of the records' observations, through the policy's own preprocessing."""
+    import torch
+
+    crop = getattr(policy, "crop", None)
+    parts = [policy.preprocess(records.observations[s:s + batch], crop, policy.name)
+             for s in range(0, len(records.label), batch)]
+    return torch.cat(parts) if parts else torch.zeros(0)
+
+
+def retrain(variant: Variant, data: Path, out: Path, original: Path | None = None, epochs: int = 40,
+            lr: float = 5e-4, repeat: int = 4, seed: int = 0, log: Callable[[str], None] = print) -> dict:
+    import torch
+
+    t0 = time.perf_counter()
+    records = dataset.read(data, split=0)  # the held-out split is never read here
+    dataset.check_matches(records, variant, data)
+    policy = variant.policy.create(variant.system)
+    try:
+        network = getattr(policy, "network", None)
+        if not isinstance(network, torch.nn.Module) or not hasattr(policy, "preprocess"):
+            raise UserError(f"policy {variant.policy.name!r} has no torch network to retrain "
+                            "(retraining works for estimator policies such as tiny-taxinet)")
+        mapping = estimated_states(policy)
+        estimates = list(policy.estimates)
+        cols = [records.names.index(mapping[e]) for e in estimates]
+        fails = records.label
+        if not fails.any():
+            raise UserError(f"{data}: its train split holds no failing state to learn from")
+        x_fail = train_inputs(policy, _subset(records, fails))
+        y_fail = torch.as_tensor(records.states[fails][:, cols], dtype=torch.float32)
+        xs, ys = [x_fail.repeat(repeat, *([1] * (x_fail.ndim - 1)))], [y_fail.repeat(repeat, 1)]
+        x_safe = train_inputs(policy, _subset(records, ~fails))
+        xs.append(x_safe)
+        ys.append(torch.as_tensor(records.states[~fails][:, cols], dtype=torch.float32))
+        n_orig = 0
+        if original is not None:
+            xo, yo = _original(original, records.names, cols, x_fail.shape[1:])
+            xs.append(xo)
+            ys.append(yo)
+            n_orig = len(yo)
+        x, y = torch.cat(xs), torch.cat(ys)
+        net = network.to("cpu").train()
+        std = y.std(0).clamp_min(1e-6)
+        before = _rmse(net, x_fail, y_fail)
+        opt = torch.optim.Adam(net.parameters(), lr=lr)
+        gen = torch.Generator().manual_seed(seed)
+        torch.manual_seed(seed)
+        for epoch in range(epochs):
+            order = torch.randperm(len(y), generator=gen)
+            for s in range(0, len(y), 128):
+                b = order[s:s + 128]
+                opt.zero_grad()
+                loss = (((net(x[b]) - y[b]) / std) ** 2).mean()
+                loss.backward()
+                opt.step()
+            if (epoch + 1) % max(1, epochs // 5) == 0:
+                log(f"retrain: epoch {epoch + 1}/{epochs}, loss {loss.item():.4f}")
+        net.eval()
+        after = _rmse(net, x_fail, y_fail)
+        record = {"data": str(data), "original": str(original) if original else None, "epochs": epochs, "lr": lr,
+                  "repeat": repeat, "seed": seed, "failing_records": int(fails.sum()),
+                  "safe_records": int((~fails).sum()), "original_records": n_orig,
+                  "rmse_on_failing_before": dict(zip(estimates, before)),
+                  "rmse_on_failing_after": dict(zip(estimates, after)),
+                  "seconds": round(time.perf_counter() - t0, 1)}
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.tmp")
+        torch.save({k: v.detach().cpu() for k, v in net.state_dict().items()}, tmp)
+        tmp.replace(out)
+        out.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
+        return record
+    finally:
+        policy.close()
+
+
+def _subset(records: dataset.Records, keep: np.ndarray) -> dataset.Records:
+    from dataclasses import replace
+
+    return replace(records, observations=records.observations[keep], states=records.states[keep],
+                   label=records.label[keep], value=records.value[keep], variant=records.variant[keep],
+                   split=records.split[keep])
+
+
+def _original(path: Path, names, cols, feature_shape):
+    """A training cache (npz with `states` and `features`, as the training commands write with --data)."""
+    import torch
+
+    try:
+        with np.load(path) as z:
+            states, features = z["states"], z["features"]
+    except (OSError, KeyError, ValueError) as exc:
+        raise UserError(f"--original {path}: not a training cache with states and features ({exc})") from None
+    if tuple(features.shape[1:]) != tuple(feature_shape) or states.shape[1] != len(names):
+        raise UserError(f"--original {path}: its features {list(features.shape[1:])} and states "
+                        f"{states.shape[1]} do not match this policy's inputs {list(feature_shape)} and "
+                        f"the spec's {len(names)} states")
+    return torch.as_tensor(features, dtype=torch.float32), torch.as_tensor(states[:, cols], dtype=torch.float32)
+
+
+def _rmse(net, x, y) -> list[float]:
+    import torch
+
+    with torch.inference_mode():
+        return [round(float(v), 4) for v in (net(x) - y).pow(2).mean(0).sqrt()]
