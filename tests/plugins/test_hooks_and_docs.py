@@ -135,3 +135,15 @@ def test_the_schema_keeps_every_plugin_s_nested_models():
     # Two built-ins have a nested model named PoseNames with different defaults; each keeps its own.
     poses = [d for name, d in defs.items() if name.endswith(".PoseNames")]
     assert len(poses) == 2 and poses[0] != poses[1]
+
+
+def test_the_built_in_table_is_the_registry():
+    """docs/plugins.md's table of built-ins lists exactly what the registry has without entry points."""
+    from visreach.core.registry import SINGULAR
+
+    text = DOC.read_text()
+    table = text[text.index("| kind | built-in |"):].split("\n\n", 1)[0]
+    listed = set(re.findall(r"^\| ([a-z ]+) \| `([\w-]+)` \|", table, re.M))
+    registered = {(SINGULAR[r.kind], r.name) for r in build_registry(entry_points=False)}
+    assert listed == registered, (f"missing from docs/plugins.md: {sorted(registered - listed)}; "
+                                  f"listed but not registered: {sorted(listed - registered)}")

@@ -455,12 +455,6 @@ class Layout:
     def robot_height(self) -> float:
         return self.spec.robot_height
 
-    def room(self, name: str) -> RoomSpec:
-        for r in self.spec.rooms:
-            if r.name == name:
-                return r
-        raise UserError(f"{self.path or 'layout'}: no room named {name!r} (rooms: {[r.name for r in self.spec.rooms]})")
-
     def rooms(self, split: str | None = None) -> list[RoomSpec]:
         return [r for r in self.spec.rooms if split is None or r.split == split]
 

@@ -67,11 +67,6 @@ def focal_length(cam: CameraConfig) -> float:
     return (cam.width / 2) / math.tan(math.radians(cam.fov_deg) / 2)
 
 
-def vertical_fov(cam: CameraConfig) -> float:
-    """Vertical field of view (rad) for square pixels."""
-    return 2 * math.atan((cam.height / 2) / focal_length(cam))
-
-
 def project(cam: CameraConfig, px, py, heading_rad, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Project runway-frame points [N, 3] (px, py, z) into the image seen from each state.
 
