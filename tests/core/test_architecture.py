@@ -16,12 +16,14 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "visreach"
 
 # package -> the visreach packages its modules must not import
+APPLICATIONS = ("analysis", "report", "mitigation", "cli", "api")
 FORBIDDEN = {
-    "core": ("analysis", "report", "cli", "api", "worlds", "testing"),
-    "worlds": ("analysis", "report", "cli", "api", "plugins", "testing"),
-    "analysis": ("report", "cli", "api", "testing"),
-    "report": ("cli", "api", "testing"),
-    "plugins": ("analysis", "report", "cli", "api", "testing"),
+    "core": APPLICATIONS + ("worlds", "testing"),
+    "worlds": APPLICATIONS + ("plugins", "testing"),
+    "plugins": APPLICATIONS + ("testing",),
+    "analysis": ("report", "mitigation", "cli", "api", "testing"),
+    "report": ("mitigation", "cli", "api", "testing"),
+    "mitigation": ("report", "cli", "api", "testing"),
 }
 
 
@@ -61,6 +63,7 @@ def top(name: str) -> str:
 
 def test_every_package_is_covered():
     packages = {top(module_name(p)) for p in MODULES} - {""}
+    assert packages <= set(FORBIDDEN) | {"cli", "api", "testing", "__main__"}, "a new package needs its rules here"
     assert {"core", "analysis", "report", "cli", "plugins", "worlds", "testing"} <= packages
     assert len(MODULES) > 50
 
