@@ -93,7 +93,7 @@ def test_defaults():
     assert c.runway.width == 20.0 and c.runway.start_py < -10 and c.runway.end_py > 700
     assert c.pose.x == "px" and c.pose.y == "py" and c.pose.heading == "theta"
     assert c.camera.lateral_offset > 0  # right wing
-    assert len(c.runway.markings) == 1
+    assert {m.kind for m in c.runway.markings} >= {"side-stripe", "threshold", "lead-in", "skid-mark"}
 
 
 def _all_fields(model):
@@ -127,6 +127,8 @@ def test_every_field_has_a_description():
         ({"runway": {"width": -3}}, "width"),
         ({"runway": {"start_py": 100, "end_py": 50}}, "end_py"),
         ({"runway": {"markings": [{"py_start": 50, "py_end": 40, "px_start": 0, "px_end": 1}]}}, "py_end"),
+        ({"runway": {"markings": [{"py_start": 50, "py_end": 50, "px_start": 1, "px_end": 1}]}}, "no length"),
+        ({"runway": {"markings": [{"kind": "zebra", "py_start": 50, "py_end": 60, "px_start": 0, "px_end": 1}]}}, "kind"),
         ({"runway": {"markings": [{"py_start": 50, "py_end": 60, "px_start": 0}]}}, "px_end"),
         ({"pose": {"x": "py"}}, "distinct"),
     ],

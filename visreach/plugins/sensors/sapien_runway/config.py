@@ -16,6 +16,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..sapien_common import PoseColumns
+from .furniture import AIRPORT_MARKINGS
 
 
 class _Strict(BaseModel):
@@ -57,32 +58,59 @@ class CameraConfig(_Strict):
         return self
 
 
-class MarkingConfig(_Strict):
-    """A painted line that is not the centreline (a side strip or taxiway lead-in line), from
-    (px_start, py_start) to (px_end, py_end) in runway coordinates."""
+MarkingKind = Literal["side-stripe", "threshold", "designation", "lead-in", "line", "pavement", "skid-mark"]
 
-    py_start: float = Field(..., description="downtrack position where the line starts (m)")
-    py_end: float = Field(..., description="downtrack position where the line ends (m)")
+# Albedo (linear RGB) of each kind when `color` is not given: white runway paint, yellow taxiway
+# paint, asphalt a shade lighter than the runway's for pavement, black-brown rubber for skid marks.
+KIND_COLORS: dict[str, tuple[float, float, float]] = {
+    "side-stripe": (0.8, 0.8, 0.78),
+    "threshold": (0.8, 0.8, 0.78),
+    "designation": (0.8, 0.8, 0.78),
+    "line": (0.8, 0.8, 0.78),
+    "lead-in": (0.85, 0.65, 0.12),
+    "pavement": (0.16, 0.158, 0.152),
+    "skid-mark": (0.045, 0.043, 0.04),
+}
+# Drawing order, bottom to top: pavement (it may cover grass: a taxiway), rubber, paint.
+PAINT_KINDS = ("side-stripe", "threshold", "designation", "lead-in", "line")
+
+
+class MarkingConfig(_Strict):
+    """One element drawn on the ground: a straight strip of paint, rubber or pavement from
+    (px_start, py_start) to (px_end, py_end) in runway coordinates, `width` wide, repeated `count`
+    times `spacing` metres apart across the runway (e.g. the stripes of a threshold marking)."""
+
+    kind: MarkingKind = Field(
+        "lead-in",
+        description="what it is: side-stripe (touchdown-zone / aiming-point bars beside the centreline), threshold, "
+        "designation (runway number), lead-in (yellow taxiway line), line (other paint), pavement (a paved patch "
+        "or taxiway, under the paint), skid-mark (tyre rubber, between pavement and paint)",
+    )
+    note: str = Field("", description="what this element is on a real airport (documentation only)")
+    py_start: float = Field(..., description="downtrack position where the strip starts (m)")
+    py_end: float = Field(..., description="downtrack position where the strip ends (m); at least py_start")
     px_start: float = Field(..., description="cross-track position of the start (m, positive = right)")
     px_end: float = Field(..., description="cross-track position of the end (m, positive = right)")
-    width: float = Field(0.45, gt=0.02, le=5.0, description="line width (m)")
-    color: tuple[float, float, float] = Field(
-        (0.85, 0.65, 0.12), description="linear RGB albedo in [0, 1] (default taxiway yellow)"
+    width: float = Field(0.45, gt=0.02, le=100.0, description="strip width (m)")
+    count: int = Field(1, ge=1, le=64, description="number of copies, side by side across the runway")
+    spacing: float = Field(0.0, ge=-100.0, le=100.0, description="cross-track step between copies (m, positive = right)")
+    color: tuple[float, float, float] | None = Field(
+        None, description="linear RGB albedo in [0, 1]; default by kind (white paint, yellow lead-in, asphalt, rubber)"
     )
 
     @model_validator(mode="after")
     def _check(self):
-        if self.py_end <= self.py_start:
-            raise ValueError(f"py_end ({self.py_end}) must exceed py_start ({self.py_start})")
-        if not all(0.0 <= c <= 1.0 for c in self.color):
+        if self.py_end < self.py_start:
+            raise ValueError(f"py_end ({self.py_end}) must not be before py_start ({self.py_start})")
+        if self.py_end == self.py_start and self.px_end == self.px_start:
+            raise ValueError("the strip has no length: its start and end (px, py) are the same point")
+        if self.color is not None and not all(0.0 <= c <= 1.0 for c in self.color):
             raise ValueError(f"color components must lie in [0, 1], got {self.color}")
         return self
 
-
-def _default_markings() -> list[MarkingConfig]:
-    # A taxiway exit lead-in line peeling off to the right: from 1.5 m right of the centreline at
-    # py = 120 m to 8.5 m right of it at py = 180 m. An aircraft at py ~ 100-180 sees it in front.
-    return [MarkingConfig(py_start=120.0, py_end=180.0, px_start=1.5, px_end=8.5)]
+    @property
+    def albedo(self) -> tuple[float, float, float]:
+        return tuple(self.color) if self.color is not None else KIND_COLORS[self.kind]
 
 
 class RunwayConfig(_Strict):
@@ -100,8 +128,10 @@ class RunwayConfig(_Strict):
         description="compass direction of +py (degrees clockwise from north); sets where the sun is",
     )
     markings: list[MarkingConfig] = Field(
-        default_factory=_default_markings,
-        description="extra painted lines a network may mistake for the centreline ([] for none)",
+        default_factory=lambda: [MarkingConfig(**m) for m in AIRPORT_MARKINGS],
+        description="what is painted or paved besides the centreline and edge lines; default: the airport "
+        "furniture of `furniture.py` (threshold, designation, touchdown-zone side stripes, taxiway lead-ins and "
+        "pavement, patches, skid marks); [] for a bare runway",
     )
     edge_light_spacing: float = Field(30.0, gt=1.0, description="downtrack spacing of the edge lights (m)")
     edge_light_offset: float = Field(0.75, ge=0.0, description="edge lights sit this far outside the edge lines (m)")

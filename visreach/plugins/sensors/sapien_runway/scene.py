@@ -7,7 +7,8 @@ construction, so one scene serves every state.
 
 What is in the scene: a textured asphalt strip (runway plus shoulders) from `runway.start_py` to
 `runway.end_py`; a dashed white centreline; solid white edge lines centred at px = +-width/2; the
-configured extra markings (by default a yellow taxiway lead-in line peeling off to the right);
+configured ground elements of `runway.markings` (by default the airport furniture of `furniture.py`:
+threshold, designation, touchdown-zone side stripes, taxiway lead-ins and pavement, patches, skid marks);
 edge-light fixtures just outside the edge lines, emissive when dark; four textured grass quads around
 the asphalt (they do not overlap it, so there is no depth fighting); a sun (directional light) and
 ambient light from `lighting.py`; at night a taxi light (spot light) on the aircraft's nose; and a sky
@@ -26,7 +27,7 @@ import numpy as np
 import sapien
 
 from . import geometry, textures
-from .config import RunwaySensorConfig
+from .config import KIND_COLORS, PAINT_KINDS, RunwaySensorConfig
 from .lighting import Lighting, lighting_for
 
 SHADER_NAME = "minimal"
@@ -36,6 +37,12 @@ ASPHALT_TILE = 4.0  # metres covered by one asphalt texture tile
 GRASS_TILE = 8.0
 MARK_Z = 0.03  # painted lines are drawn this high above the asphalt
 WHITE = (0.8, 0.8, 0.78)
+# Height of the top of each kind of ground element: pavement under rubber under paint, all under the
+# centreline and edge lines' MARK_Z except extra paint, which lies just over them where they cross.
+LAYER_TOP = {
+    "pavement": 0.008, "skid-mark": 0.016,
+    **{k: MARK_Z + 0.002 for k in PAINT_KINDS},
+}
 TAXI_LIGHT_POSE = (3.0, 0.0, 1.6)  # on the aircraft: ahead, left, up (m)
 
 
@@ -177,15 +184,19 @@ class RunwayScene:
                 white.append(((x + rw.dash_length / 2, 0.0, hz), (rw.dash_length / 2, lw, hz), 0.0))
                 x += rw.dash_length + rw.dash_gap
         shapes = [_boxes(white, _material(WHITE, roughness=0.8), faces=("top",))]
-        by_color: dict[tuple, list] = {}
+        by_look: dict[tuple, list] = {}
         for m in rw.markings:
             dx = m.py_end - m.py_start
             dy = -(m.px_end - m.px_start)  # world Y = -px
-            center = ((m.py_start + m.py_end) / 2, -(m.px_start + m.px_end) / 2, hz + 0.002)
-            box = (center, (math.hypot(dx, dy) / 2, m.width / 2, hz), math.atan2(dy, dx))
-            by_color.setdefault(tuple(m.color), []).append(box)
-        for color, boxes in by_color.items():
-            shapes.append(_boxes(boxes, _material(color, roughness=0.8), faces=("top",)))
+            top = LAYER_TOP[m.kind]
+            for k in range(m.count):
+                shift = k * m.spacing
+                center = ((m.py_start + m.py_end) / 2, -((m.px_start + m.px_end) / 2 + shift), top / 2)
+                box = (center, (math.hypot(dx, dy) / 2, m.width / 2, top / 2), math.atan2(dy, dx))
+                by_look.setdefault((top, m.albedo), []).append(box)
+        for (_, color), boxes in by_look.items():
+            rough = 1.0 if color in (KIND_COLORS["pavement"], KIND_COLORS["skid-mark"]) else 0.8
+            shapes.append(_boxes(boxes, _material(color, roughness=rough), faces=("top",)))
         self._add_static(shapes, "markings")
 
     def _build_edge_lights(self):

@@ -16,7 +16,7 @@ from .config import RunwaySensorConfig
 
 # Bump when the scene, its lighting or the image pipeline changes what a state renders to: the
 # version is part of what keys a stored field, so stale fields are not reused.
-SCENE_VERSION = 1
+SCENE_VERSION = 2
 
 
 def _sapien_version() -> str:
