@@ -20,20 +20,20 @@ def synthetic(states: np.ndarray) -> np.ndarray:
     return np.clip(f, 0, 1).astype(np.float32)
 
 
-def test_sample_states_and_labels():
-    s = train.sample_states(500, seed=1)
+def test_box_states_and_labels():
+    s = train.box_states(500, seed=1)
     assert s.shape == (500, 3)
     for i, name in enumerate(train.STATES):
-        lo, hi = train.DEFAULT_RANGES[name]
+        lo, hi = train.VERIFY_BOX[name]
         assert lo <= s[:, i].min() and s[:, i].max() <= hi
-        assert s[:, i].max() - s[:, i].min() > 0.9 * (hi - lo)  # uniform over the range
-    np.testing.assert_array_equal(train.sample_states(500, seed=1), s)
+        assert s[:, i].max() - s[:, i].min() > 0.9 * (hi - lo)  # uniform over the box
+    np.testing.assert_array_equal(train.box_states(500, seed=1), s)
     np.testing.assert_allclose(train.labels_of(s), s[:, [0, 2]].astype(np.float32))
 
 
 def test_fit_learns_and_is_deterministic():
     torch.set_num_threads(1)
-    s = train.sample_states(800, seed=2)
+    s = train.box_states(800, seed=2)
     x, y = torch.from_numpy(synthetic(s)), torch.from_numpy(train.labels_of(s))
     args = (x[200:], y[200:], x[:200], y[:200])
     r1 = train.fit(*args, epochs=8, seed=3, batch_size=32, log=None)
@@ -51,33 +51,43 @@ def test_fit_learns_and_is_deterministic():
 def test_command_writes_weights_and_metadata(tmp_path, monkeypatch, capsys):
     calls = []
 
-    def fake_render(states, sensor_config, crop=None, workers=1, **kw):
-        calls.append((len(states), sensor_config, crop, workers))
+    def fake_render(states, times, sensor_config, crop=None, workers=1, **kw):
+        calls.append((len(states), sorted(set(times.tolist())), sensor_config, crop, workers))
         return synthetic(states)
 
     monkeypatch.setattr(train, "render_features", fake_render)
     out = tmp_path / "models" / "net.pt"
     cache = tmp_path / "cache.npz"
-    argv = ["--out", str(out), "--samples", "300", "--epochs", "3", "--seed", "5", "--data", str(cache)]
+    argv = ["--out", str(out), "--samples", "600", "--times-of-day", "9", "21", "--eval-samples", "50",
+            "--epochs", "3", "--seed", "5", "--data", str(cache)]
     assert train.main(argv) == 0
-    assert calls == [(300, {"time_of_day": 9.0}, None, 1)]
+    assert calls == [(600, [9.0, 21.0], {}, None, 1), (100, [9.0, 21.0], {}, None, 1)]
     printed = capsys.readouterr().out
     assert "train RMSE: cte" in printed and "val   RMSE: cte" in printed
+    assert "errors off it" in printed and "edge, heading out" in printed
     net = load_state_dict(out, TinyTaxiNet())  # loads into the policy's architecture
     meta = json.loads(out.with_suffix(".json").read_text())
-    assert meta["samples"] == {"total": 300, "train": 240, "validation": 60}
+    assert meta["samples"]["total"] == 600 and meta["samples"]["train"] + meta["samples"]["validation"] == 600
+    assert 0.15 < meta["samples"]["validation"] / 600 < 0.25
     assert meta["seed"] == 5 and meta["training"]["epochs"] == 3
-    assert meta["sensor"]["type"] == "sapien-runway" and meta["sensor"]["config"]["time_of_day"] == 9.0
+    assert meta["recipe"]["times_of_day"] == [9.0, 21.0] and len(meta["recipe"]["runs"]) == 20
+    assert meta["sensor"]["type"] == "sapien-runway" and meta["sensor"]["times_of_day"] == [9.0, 21.0]
+    assert set(meta["errors_in_box"]) == {"9", "21"} and "centre" in meta["errors_on_runs"]["9"]
     assert set(meta["rmse"]["validation"]) == {"cte", "he"}
-    assert "--data" not in meta["command"] and "--samples 300" in meta["command"]
+    assert "--data" not in meta["command"] and "--samples 600" in meta["command"]
     # a second run reads the rendered features from the cache, and gives the same weights
     monkeypatch.setattr(train, "render_features", lambda *a, **k: pytest.fail("rendered again"))
     out2 = tmp_path / "again.pt"
     assert train.main(["--out", str(out2)] + argv[2:]) == 0
-    assert "read 300 rendered samples" in capsys.readouterr().out
+    assert "read 600 rendered train samples" in capsys.readouterr().out
     again = load_state_dict(out2, TinyTaxiNet())
     for a, b in zip(net.state_dict().values(), again.state_dict().values()):
         torch.testing.assert_close(a, b)
+    # another recipe renders its training set again, but reuses the evaluation set
+    calls.clear()
+    monkeypatch.setattr(train, "render_features", fake_render)
+    assert train.main(["--out", str(out2)] + argv[2:] + ["--weave-period", "30"]) == 0
+    assert [c[0] for c in calls] == [600]
 
 
 def test_command_reports_user_errors(tmp_path, monkeypatch, capsys):
@@ -85,6 +95,6 @@ def test_command_reports_user_errors(tmp_path, monkeypatch, capsys):
         raise UserError("the sapien-runway sensor needs a Vulkan device")
 
     monkeypatch.setattr(train, "render_features", no_device)
-    assert train.main(["--out", str(tmp_path / "x.pt"), "--samples", "20"]) == 1
+    assert train.main(["--out", str(tmp_path / "x.pt"), "--samples", "900"]) == 1
     assert "error: the sapien-runway sensor needs a Vulkan device" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()

@@ -101,7 +101,7 @@ VIEW_FROM = {  # 12-40 m before the element's start, looking along the runway fr
 
 def test_default_runway_holds_every_kind():
     kinds = {m.kind for m in RunwaySensorConfig().runway.markings}
-    assert kinds == set(KIND_COLORS) - {"line"}
+    assert kinds == set(KIND_COLORS) - {"line", "cover"}
     assert all(m["note"] for m in AIRPORT_MARKINGS)  # every element says what it is
     side = [m for m in RunwaySensorConfig().runway.markings if m.kind == "side-stripe" and m.py_start <= 110 <= m.py_end + 5]
     assert side, "the touchdown-zone side stripes of finding 2 sit near py = 110 m"
@@ -171,3 +171,23 @@ def test_each_kind_is_visible_where_placed(bare, kind):
     elif kind == "lead-in":
         rgb = with_it[inside].mean(0)
         assert rgb[0] - rgb[2] > 40
+
+
+def test_a_cover_hides_a_side_stripe(bare):
+    """The ablation of finding 2: a pavement-coloured cover over the touchdown-zone bars leaves the
+    asphalt's look where they were."""
+    stripe = MarkingConfig(**AIRPORT_MARKINGS[KIND_VIEWS["side-stripe"]])
+    cover = stripe.model_copy(update={"kind": "cover", "width": stripe.width + 0.6, "py_start": stripe.py_start - 0.3,
+                                      "py_end": stripe.py_end + 0.3})
+    state = np.array([VIEW_FROM["side-stripe"]], float)
+    painted = _sensor(runway={"markings": [stripe.model_dump()]})
+    covered = _sensor(runway={"markings": [stripe.model_dump()], "extra": [cover.model_dump()]})
+    try:
+        a, b, c = (s.observe(state)[0].astype(int) for s in (painted, covered, bare))
+    finally:
+        painted.close()
+        covered.close()
+    inside = _footprint(bare.config.camera, VIEW_FROM["side-stripe"], stripe)
+    assert np.abs(a - c).sum(-1)[inside].mean() > 150  # the bars are bright paint...
+    assert np.abs(b - c).sum(-1)[inside].mean() < 25  # ...and under the cover, asphalt again
+    assert abs(b[inside].mean() - c[inside].mean()) < 6

@@ -58,7 +58,7 @@ class CameraConfig(_Strict):
         return self
 
 
-MarkingKind = Literal["side-stripe", "threshold", "designation", "lead-in", "line", "pavement", "skid-mark"]
+MarkingKind = Literal["side-stripe", "threshold", "designation", "lead-in", "line", "pavement", "skid-mark", "cover"]
 
 # Albedo (linear RGB) of each kind when `color` is not given: white runway paint, yellow taxiway
 # paint, asphalt a shade lighter than the runway's for pavement, black-brown rubber for skid marks.
@@ -70,8 +70,10 @@ KIND_COLORS: dict[str, tuple[float, float, float]] = {
     "lead-in": (0.85, 0.65, 0.12),
     "pavement": (0.16, 0.158, 0.152),
     "skid-mark": (0.045, 0.043, 0.04),
+    "cover": (0.135, 0.134, 0.131),  # the runway asphalt's mean albedo (textures.asphalt)
 }
-# Drawing order, bottom to top: pavement (it may cover grass: a taxiway), rubber, paint.
+# Drawing order, bottom to top: pavement (it may cover grass: a taxiway), rubber, paint, and over
+# everything a cover (an ablation: a pavement-coloured patch painted over a marking).
 PAINT_KINDS = ("side-stripe", "threshold", "designation", "lead-in", "line")
 
 
@@ -84,7 +86,8 @@ class MarkingConfig(_Strict):
         "lead-in",
         description="what it is: side-stripe (touchdown-zone / aiming-point bars beside the centreline), threshold, "
         "designation (runway number), lead-in (yellow taxiway line), line (other paint), pavement (a paved patch "
-        "or taxiway, under the paint), skid-mark (tyre rubber, between pavement and paint)",
+        "or taxiway, under the paint), skid-mark (tyre rubber, between pavement and paint), cover (a pavement-coloured "
+        "patch over everything: an ablation that hides a marking)",
     )
     note: str = Field("", description="what this element is on a real airport (documentation only)")
     py_start: float = Field(..., description="downtrack position where the strip starts (m)")
@@ -132,6 +135,11 @@ class RunwayConfig(_Strict):
         description="what is painted or paved besides the centreline and edge lines; default: the airport "
         "furniture of `furniture.py` (threshold, designation, touchdown-zone side stripes, taxiway lead-ins and "
         "pavement, patches, skid marks); [] for a bare runway",
+    )
+    extra: list[MarkingConfig] = Field(
+        default_factory=list,
+        description="elements drawn in addition to `markings` (e.g. an ablation's cover over a marking, set with "
+        "--set without restating the airport)",
     )
     edge_light_spacing: float = Field(30.0, gt=1.0, description="downtrack spacing of the edge lights (m)")
     edge_light_offset: float = Field(0.75, ge=0.0, description="edge lights sit this far outside the edge lines (m)")

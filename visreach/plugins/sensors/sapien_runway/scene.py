@@ -42,6 +42,7 @@ WHITE = (0.8, 0.8, 0.78)
 LAYER_TOP = {
     "pavement": 0.008, "skid-mark": 0.016,
     **{k: MARK_Z + 0.002 for k in PAINT_KINDS},
+    "cover": MARK_Z + 0.004,
 }
 TAXI_LIGHT_POSE = (3.0, 0.0, 1.6)  # on the aircraft: ahead, left, up (m)
 
@@ -185,7 +186,7 @@ class RunwayScene:
                 x += rw.dash_length + rw.dash_gap
         shapes = [_boxes(white, _material(WHITE, roughness=0.8), faces=("top",))]
         by_look: dict[tuple, list] = {}
-        for m in rw.markings:
+        for m in [*rw.markings, *rw.extra]:
             dx = m.py_end - m.py_start
             dy = -(m.px_end - m.px_start)  # world Y = -px
             top = LAYER_TOP[m.kind]
