@@ -38,7 +38,11 @@ def test_shipped_weights_load_and_record():
     assert all(torch.isfinite(p).all() for p in net.parameters())
     meta = json.loads(META.read_text())
     assert meta["weights"] == WEIGHTS.name
-    assert meta["sensor"]["type"] == "sapien-runway" and meta["sensor"]["config"]["time_of_day"] == 9.0
+    assert meta["sensor"]["type"] == "sapien-runway" and {9.0, 21.0} <= set(meta["sensor"]["times_of_day"])
+    assert meta["recipe"]["kind"] == "sinusoidal taxiing runs" and len(meta["recipe"]["runs"]) == 20
+    from visreach.plugins.sensors.sapien_runway.sensor import SCENE_VERSION
+
+    assert meta["sensor"]["scene_version"] == SCENE_VERSION, "the scene changed since training: retrain"
     val = meta["rmse"]["validation"]
     # a tiny MLP: useful, but not perfect
     assert 0.05 < val["cte"] < 3.0 and 0.2 < val["he"] < 8.0
@@ -72,7 +76,8 @@ def test_truncated_copy_of_shipped_weights(tmp_path):
 
 @pytest.mark.slow
 def test_morning_estimates_are_roughly_right():
-    """Render a handful of morning images with the real sensor; the network should be roughly right."""
+    """Render a handful of morning images along the training runs with the real sensor; the network
+    should be roughly right there (off the runs, at the edges of the box, it need not be)."""
     sensor_mod = pytest.importorskip("visreach.plugins.sensors.sapien_runway")
     RunwaySensor = sensor_mod.RunwaySensor
     try:
@@ -82,9 +87,11 @@ def test_morning_estimates_are_roughly_right():
             pytest.skip(f"no Vulkan rendering device: {exc}")
         raise
     try:
-        rng = np.random.default_rng(123)
-        n = 24
-        states = np.column_stack([rng.uniform(-9, 9, n), rng.uniform(105, 245, n), rng.uniform(-25, 25, n)])
+        from visreach.plugins.policies.tiny_taxinet import recipe as R
+
+        runs = R.collect(R.Recipe(R.taxinet_runs(), (9.0,)), 2000, seed=123).states
+        inside = runs[(runs[:, 1] >= 105) & (runs[:, 1] <= 245)]
+        states = inside[np.random.default_rng(123).choice(len(inside), 24, replace=False)]
         images = sensor.observe(states)
     finally:
         sensor.close()
@@ -92,7 +99,7 @@ def test_morning_estimates_are_roughly_right():
     cte_rmse = float(np.sqrt(np.mean((act.diagnostics["cte"] - states[:, 0]) ** 2)))
     he_rmse = float(np.sqrt(np.mean((act.diagnostics["he"] - states[:, 2]) ** 2)))
     assert cte_rmse < 3.0, cte_rmse
-    assert he_rmse < 8.0, he_rmse
+    assert he_rmse < 6.0, he_rmse
     # and the network is not a constant: its estimates follow the truth
     assert np.corrcoef(act.diagnostics["cte"], states[:, 0])[0, 1] > 0.8
     assert np.corrcoef(act.diagnostics["he"], states[:, 2])[0, 1] > 0.8
