@@ -38,8 +38,10 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=21, help="grid points per axis of the coarse run")
     ap.add_argument("--variant", default="nominal")
     ap.add_argument("--max-renders", type=int, default=3000)
+    ap.add_argument("--keep", help="keep the coarse run and its explanations in this folder (default: discard)")
     args = ap.parse_args()
-    scratch = Path(tempfile.mkdtemp(prefix="explain-bench-"))
+    scratch = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="explain-bench-"))
+    scratch.mkdir(parents=True, exist_ok=True)
     try:
         if args.run:
             for name in ("results.h5", "summary.json"):
@@ -54,7 +56,7 @@ def main() -> None:
 
             loaded = load_spec(Path(args.spec), coarse(args.points))
             t = time.perf_counter()
-            verify(loaded, scratch, workers=1, report=False, log=lambda m: None)
+            verify(loaded, scratch, workers=1, report=bool(args.keep), log=lambda m: None)
             print(f"coarse verify ({args.points}^3 grid): {time.perf_counter() - t:.1f} s")
         datas = from_h5(scratch, loaded)
         sets, _ = failure_sets(datas)
@@ -84,7 +86,8 @@ def main() -> None:
         if todo:
             print(f"total: {total_r} renders, {total_s:.1f} s for {len(todo)} mode(s)")
     finally:
-        shutil.rmtree(scratch, ignore_errors=True)
+        if not args.keep:
+            shutil.rmtree(scratch, ignore_errors=True)
 
 
 if __name__ == "__main__":

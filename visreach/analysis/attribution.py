@@ -177,30 +177,48 @@ class Frames:
         return error(images, self.states, self.u_ref)
 
 
-def grow_region(seed: Rect, frames: Frames, error: PolicyError, filler: Filler, step: int, tol: float,
-                max_fraction: float = 0.5) -> tuple[Rect, float, int]:
-    """From the most sensitive patch, extend the box one side at a time by `step` pixels while that
-    cuts the summed error by more than `tol`: a small patch inside a large bright object is filled
-    with the object's own colour, so an object is found by growing a box over it, not by one patch.
+def fit_region(seed: Rect, frames: Frames, error: PolicyError, filler: Filler, step: int, tol: float,
+               max_fraction: float = 0.5) -> tuple[Rect, float, int]:
+    """The box around the most sensitive patch that explains its effect: first grown one side at a
+    time by `step` pixels while that cuts the summed error by more than `tol` (a small patch inside a
+    large bright object is filled with the object's own colour, so an object is found by growing a box
+    over it), then shrunk one side at a time while it keeps all but `tol` of the best cut (a large
+    patch that covers the object and its surroundings is tightened to the object).
     Returns the box, its summed error reduction and the number of policy evaluations."""
     h, w = frames.images.shape[1:3]
+    n = len(frames.images)
     base = float(frames.errors(error).sum())
-    box = seed
-    best = base - float(frames.errors(error, seed, filler).sum())
-    evals = 2 * len(frames.images)
+    evals = [2 * n]
+
+    def cut(box: Rect) -> float:
+        evals[0] += n
+        return base - float(frames.errors(error, box, filler).sum())
+
+    def best_of(tries):
+        scored = [(cut(t), (t.x0, t.y0, t.x1, t.y1), t) for t in tries]
+        return max(scored, key=lambda s: (s[0], s[1])) if scored else None
+
+    box, best = seed, base - float(frames.errors(error, seed, filler).sum())
     while True:
-        tries = {Rect(max(0, box.x0 - step), box.y0, box.x1, box.y1), Rect(box.x0, box.y0, min(w, box.x1 + step), box.y1),
-                 Rect(box.x0, max(0, box.y0 - step), box.x1, box.y1), Rect(box.x0, box.y0, box.x1, min(h, box.y1 + step))}
-        tries = [t for t in tries if t != box and (t.x1 - t.x0) * (t.y1 - t.y0) <= max_fraction * h * w]
-        if not tries:
+        tries = [t for t in {Rect(max(0, box.x0 - step), box.y0, box.x1, box.y1),
+                             Rect(box.x0, box.y0, min(w, box.x1 + step), box.y1),
+                             Rect(box.x0, max(0, box.y0 - step), box.x1, box.y1),
+                             Rect(box.x0, box.y0, box.x1, min(h, box.y1 + step))}
+                 if t != box and (t.x1 - t.x0) * (t.y1 - t.y0) <= max_fraction * h * w]
+        got = best_of(tries)
+        if got is None or got[0] - best <= tol:
             break
-        scored = [(base - float(frames.errors(error, t, filler).sum()), (t.x0, t.y0, t.x1, t.y1), t) for t in tries]
-        evals += len(tries) * len(frames.images)
-        red, _, t = max(scored, key=lambda s: (s[0], s[1]))
-        if red - best <= tol:
+        best, _, box = got
+    peak = best
+    while True:
+        tries = [t for t in {Rect(box.x0 + step, box.y0, box.x1, box.y1), Rect(box.x0, box.y0, box.x1 - step, box.y1),
+                             Rect(box.x0, box.y0 + step, box.x1, box.y1), Rect(box.x0, box.y0, box.x1, box.y1 - step)}
+                 if t.x1 - t.x0 >= step and t.y1 - t.y0 >= step]
+        got = best_of(tries)
+        if got is None or got[0] < peak - tol:
             break
-        box, best = t, red
-    return box, best, evals
+        best, _, box = got
+    return box, best, evals[0]
 
 
 def control_box(region: Rect, h: int, w: int, seed: int, tries: int = 64) -> Rect | None:

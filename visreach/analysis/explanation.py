@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import __version__
 from ..core.errors import UserError
-from .attribution import (FILLS, Filler, Frames, boxes, control_box, grow_region, iou, occlusion_map, paint,
+from .attribution import (FILLS, Filler, Frames, boxes, control_box, fit_region, iou, occlusion_map, paint,
                           pick_frames, policy_error, rect_json)
 from .data import estimate_map
 from .perturb import Rect
@@ -128,17 +128,9 @@ def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options
         log(f"explain: {fs.actual} M{mode.id}: reused {folder / (tag + '.json')}")
         old["reused"] = True
         return old
-    own = loops is None
-    loops = loops or {}
-    for v in (actual, reference):
-        if v.name not in loops:
-            loops[v.name] = open_loop(v)
-    try:
-        out = _explain(fs, mode, datas, actual, reference, loops, options, log)
-    finally:
-        if own:
-            for loop, _ in loops.values():
-                loop.close()
+    out = explain_state(actual, reference, mode.representative, estimate_map(datas[actual.name]), options, log,
+                        loops, label=f"{actual.name} M{mode.id}")
+    out.update({"set": fs.key, "mode": mode.id})
     out.update({"key": key, "tag": tag})
     arrays = out.pop("_arrays")
     np.savez_compressed(folder / f"{tag}.npz", **arrays)
@@ -149,25 +141,41 @@ def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options
     return out
 
 
-def _explain(fs, mode, datas, actual, reference, loops, options: Options, log) -> dict:
+def explain_state(actual, reference, state: dict, estimates: dict, options: Options = Options(), log=print,
+                  loops: dict | None = None, label: str | None = None) -> dict:
+    """The explanation of the failure of `actual` from one start state, against `reference`; not stored.
+    `estimates` maps the policy's diagnostics to the states they estimate; `loops` (variant name ->
+    open_loop) lets several explanations share one sensor and policy."""
+    own = loops is None
+    loops = {} if loops is None else loops
+    for v in (actual, reference):
+        if v.name not in loops:
+            loops[v.name] = open_loop(v)
+    try:
+        return _explain(actual, reference, state, estimates, loops, options, log, label or actual.name)
+    finally:
+        if own:
+            for loop, _ in loops.values():
+                loop.close()
+
+
+def _explain(actual, reference, state, estimates, loops, options: Options, log, label: str) -> dict:
     loop_a, count_a = loops[actual.name]
     loop_r, count_r = loops[reference.name]
     budget = Budget(options.max_renders, options.max_seconds, [count_a, count_r])
-    x0 = np.array([[mode.representative[s] for s in actual.system.states]])
+    x0 = np.array([[state[s] for s in actual.system.states]])
     state_reference = not is_image(np.asarray(loop_r.sensor.inner.observe(x0[:, loop_r.pose_index]))[0])
     if state_reference:  # a state sensor renders nothing: its observations do not count
         budget = Budget(options.max_renders, options.max_seconds, [count_a])
     horizon = actual.spec.analysis.horizon
     steps = int(np.ceil(horizon / options.dt - 1e-9))
-    x0 = np.array([[mode.representative[s] for s in actual.system.states]])
-    out = {"set": fs.key, "mode": mode.id, "variant": actual.name, "reference": reference.name,
-           "representative": mode.representative, "options": options.to_json(), "evidence": [],
+    out = {"variant": actual.name, "reference": reference.name, "representative": dict(state), "options": options.to_json(), "evidence": [],
            "budget": {"renders": options.max_renders, "seconds": options.max_seconds}, "_arrays": {}}
 
     def finish(status: str, verdict: str | None, caused: bool = False) -> dict:
         out.update({"status": status, "verdict": verdict, "caused": caused, "renders": budget.spent(),
                     "seconds": round(budget.elapsed(), 2)})
-        log(f"explain: {actual.name} M{mode.id}: {verdict or status} ({budget.spent()} renders, "
+        log(f"explain: {label}: {verdict or status} ({budget.spent()} renders, "
             f"{budget.elapsed():.1f} s)")
         return out
 
@@ -191,7 +199,7 @@ def _explain(fs, mode, datas, actual, reference, loops, options: Options, log) -
     u = ro.controls[:end, 0]
     u_ref = loop_r.control(xs)
     departure = np.linalg.norm(u - u_ref, axis=1)
-    error = policy_error(loop_a.policy, estimate_map(datas[actual.name]), actual.grid)
+    error = policy_error(loop_a.policy, estimates, actual.grid)
     trace = error(images, xs, u_ref)
     out["error_kind"] = error.kind
     out["error_along_rollout"] = [float(e) for e in trace]
@@ -213,7 +221,9 @@ def _explain(fs, mode, datas, actual, reference, loops, options: Options, log) -
             raise UserError(f"--fill reference: the {reference.name} sensor gives {ref_images.shape[1:]}, "
                             f"not images like {actual.name}'s {images.shape[1:]}; use --fill background or blur")
     chosen = pick_frames(departure, options.frames)
-    cand = boxes(h, w, patch, stride)
+    # three patch sizes: a large patch removes what a small one cannot (a block-wise max in the
+    # preprocessing, an object larger than the patch); the box is then fitted to what matters
+    cand = [b for k in (1, 2, 4) if patch * k <= min(h, w) for b in boxes(h, w, patch * k, stride * k)]
     maps = [occlusion_map(images[k], xs[k], u_ref[k], error, filler, cand,
                           None if ref_images is None else ref_images[k], step=k) for k in chosen]
     summed = np.sum([m.map for m in maps], axis=0)
@@ -225,8 +235,8 @@ def _explain(fs, mode, datas, actual, reference, loops, options: Options, log) -
     region = None
     evals = len(cand) * len(chosen)
     if total.max() > options.min_share * base_total:
-        region, _, more = grow_region(cand[int(np.argmax(total))], frames, error, filler, stride,
-                                      tol=0.01 * base_total)
+        region, _, more = fit_region(cand[int(np.argmax(total))], frames, error, filler, stride,
+                                     tol=0.02 * float(total.max()))
         evals += more
     out["frames"] = []
     parts = error.parts(sel, xs[chosen])
@@ -240,7 +250,7 @@ def _explain(fs, mode, datas, actual, reference, loops, options: Options, log) -
                       "steps": np.array(chosen), "error_trace": trace}
     out["region"] = rect_json(region) if region is not None else None
     out["policy_evaluations"] = evals
-    log(f"explain: {actual.name} M{mode.id}: occlusion maps of {len(maps)} frames ({patch}-pixel patch, "
+    log(f"explain: {label}: occlusion maps of {len(maps)} frames ({patch}-pixel patch, "
         f"stride {stride}, {evals} policy evaluations in batches); top region {out['region']}")
     if region is None:
         out["evidence"].append(f"occluding no {patch}-pixel patch cuts the policy's {error.kind} at the "

@@ -54,7 +54,7 @@ def map_figure(j: dict, arrays) -> bytes:
     ax.axis("off")
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
     verdict = j.get("verdict") or j.get("status")
-    fig.suptitle(f"{j['variant']} M{j['mode']}: {verdict}", fontsize=9)
+    fig.suptitle(f"{j['variant']}" + (f" M{j['mode']}" if "mode" in j else "") + f": {verdict}", fontsize=9)
     fig.tight_layout()
     return png(fig)
 
