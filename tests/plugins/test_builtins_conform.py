@@ -49,6 +49,7 @@ COVERED = {
     ("policies", "waypoint-nav"): "test_waypoint_nav",
     ("policies", "expert-waypoint"): "test_expert_waypoint",
     ("set_sources", "layout"): "test_layout_set_source",
+    ("policies", "monitored"): "test_monitored",
 }
 
 
@@ -206,3 +207,24 @@ def test_layout_set_source():
     np.testing.assert_array_equal(np.concatenate([source.level(NAV_STATES[:2]), source.level(NAV_STATES[2:])]), level)
     assert source.level(NAV_STATES[:0]).shape == (0,)
     source.close()
+
+
+def test_monitored(tmp_path):
+    import torch
+
+    from visreach.plugins.policies import monitor_net
+    from visreach.plugins.policies.monitored import MonitoredPolicy
+
+    check_registered(MonitoredPolicy)
+    net = monitor_net.MonitorNet(3, 8)
+    with torch.no_grad():
+        net.body[-1].bias.fill_(0.0)
+    monitor_net.save(tmp_path / "monitor.pt", net, (3,), "test", {})
+    system = make_system(states=TAXI.states, controls=TAXI.controls, spec_dir=tmp_path)
+    config = {"inner": {"type": "state-feedback", "config": {"law": {"phi": "-0.74 * px - 0.44 * theta"}}},
+              "classifier": str(tmp_path / "monitor.pt"), "threshold": 0.5,
+              "fallback": {"law": {"phi": "-1.5 * px - 0.8 * theta"}}}
+    report = check_policy(MonitoredPolicy, config, system, STATES,
+                          invalid=[{**config, "threshold": 2.0}, {**config, "classifier": "missing.pt"},
+                                   {**config, "fallback": {"law": {"steer": "0"}}}])
+    assert "spawn" in report.passed

@@ -28,12 +28,12 @@ def features(observations: np.ndarray, input_shape: tuple[int, ...]) -> torch.Te
                         f"but the sensor gives {list(x.shape[1:])}")
     image = x.ndim == 4 and x.shape[-1] in (1, 3, 4) or x.ndim == 3 and x.dtype == torch.uint8
     if not image:
-        return x.reshape(len(x), -1).to(torch.float32)
+        return x.reshape(len(x), int(np.prod(x.shape[1:], dtype=int))).to(torch.float32)
     x = x.to(torch.float32) / (255.0 if x.dtype == torch.uint8 else 1.0)
     if x.ndim == 4:
         x = x[..., :3].mean(dim=-1)
     h, w = min(THUMB[0], x.shape[1]), min(THUMB[1], x.shape[2])
-    return nn.functional.adaptive_avg_pool2d(x[:, None], (h, w)).reshape(len(x), -1)
+    return nn.functional.adaptive_avg_pool2d(x[:, None], (h, w)).reshape(len(x), h * w)
 
 
 class MonitorNet(nn.Module):

@@ -172,7 +172,7 @@ class MonitoredPolicy(Policy):
             parts.append(np.asarray(self.fallback_policy.encode(observations)))
         n = len(observations)
         self._shapes = tuple(p.shape[1:] for p in parts)
-        flat = [p.reshape(n, -1).astype(np.float64) for p in parts]
+        flat = [p.reshape(n, int(np.prod(p.shape[1:], dtype=int))).astype(np.float64) for p in parts]
         return np.concatenate(flat + [self.score(observations)[:, None]], axis=1)
 
     def _unpack(self, features: np.ndarray) -> list[np.ndarray]:
@@ -191,11 +191,12 @@ class MonitoredPolicy(Policy):
         score = features[:, -1]
         fires = score >= self.config.threshold
         inner = self.inner.act(parts[0], states)
-        controls = np.asarray(inner.controls, dtype=np.float64).reshape(len(states), -1).copy()
+        m = len(self.system.controls)
+        controls = np.asarray(inner.controls, dtype=np.float64).reshape(len(states), m).copy()
         if fires.any():
             if self.fallback_policy is not None:
                 fb = self.fallback_policy.act(parts[1][fires], states[fires])
-                controls[fires] = np.asarray(fb.controls, dtype=np.float64).reshape(int(fires.sum()), -1)
+                controls[fires] = np.asarray(fb.controls, dtype=np.float64).reshape(int(fires.sum()), m)
             else:
                 diags = np.stack([np.asarray(inner.diagnostics[d], dtype=np.float64)[fires]
                                   for d in self.inner_diagnostics], axis=1) if self.inner_diagnostics else \
