@@ -272,7 +272,7 @@ def test_both_policies_register_through_pluggy():
 
     reg = build_registry(
         entry_points=False,
-        builtins=("visreach.plugins.policies.estimator", "visreach.plugins.policies.tiny_taxinet"),
+        builtins=("visreach.plugins.policies", "visreach.plugins.policies.tiny_taxinet"),
     )
     from visreach.plugins.policies.estimator import TorchEstimatorPolicy
 

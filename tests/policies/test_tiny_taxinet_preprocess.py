@@ -6,7 +6,7 @@ import torch
 from PIL import Image
 
 from visreach.core.errors import UserError
-from visreach.plugins.policies.estimator import PREPROCESSORS, _resize
+from visreach.plugins.policies.estimator.preprocess import PREPROCESSORS, resize as _resize
 from visreach.plugins.policies.tiny_taxinet.preprocess import preprocess
 
 

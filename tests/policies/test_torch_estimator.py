@@ -9,7 +9,6 @@ from pydantic import ValidationError
 
 from visreach.core.contracts import System
 from visreach.core.errors import UserError
-from visreach.plugins.policies import estimator
 from visreach.plugins.policies.estimator import TorchEstimatorPolicy
 from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy
 
@@ -106,10 +105,10 @@ def test_bad_model_files(tmp_path, affine):
         make(tmp_path, model="models/missing.pt", estimates=["a"], law={"phi": "a"})
     assert str(tmp_path / "models" / "missing.pt") in str(e.value)
     torch.save(TinyTaxiNet().state_dict(), tmp_path / "sd.pt")
-    with pytest.raises(UserError, match=r"sd\.pt is not a TorchScript network.*built-in architecture"):
+    with pytest.raises(UserError, match=r"sd\.pt is not a TorchScript archive but a pickle.*built-in architecture"):
         make(tmp_path, model="sd.pt", estimates=["a"], law={"phi": "a"})
     (tmp_path / "junk.pt").write_bytes(b"junk")
-    with pytest.raises(UserError, match=r"junk\.pt is not a TorchScript network"):
+    with pytest.raises(UserError, match=r"junk\.pt is not a TorchScript archive"):
         make(tmp_path, model="junk.pt", estimates=["a"], law={"phi": "a"})
 
 
@@ -141,9 +140,11 @@ def test_config_validation(tmp_path):
 
 
 def test_registered_by_hookimpl():
+    from visreach.plugins import policies
+
     got = []
-    estimator.register_policies(got.append)
-    assert got == [TorchEstimatorPolicy] and TorchEstimatorPolicy.name == "torch-estimator"
+    policies.register_policies(got.append)
+    assert [d.load() for d in got] == [TorchEstimatorPolicy] and got[0].name == TorchEstimatorPolicy.name == "torch-estimator"
 
 
 def test_exported_program_model(tmp_path):

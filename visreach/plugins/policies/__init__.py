@@ -7,4 +7,4 @@ from visreach.core.registry import Deferred
 
 @hookimpl
 def register_policies(register):
-    register(Deferred("torch-estimator", "visreach.plugins.policies.estimator:TorchEstimatorPolicy"))
+    register(Deferred("torch-estimator", "visreach.plugins.policies.estimator.torch_estimator:TorchEstimatorPolicy"))

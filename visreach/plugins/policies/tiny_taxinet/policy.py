@@ -13,7 +13,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from visreach.core.contracts import System
 from visreach.core.errors import UserError
-from visreach.plugins.policies.estimator import EstimatorPolicy, _Base, load_state_dict, resolve_path
+from visreach.plugins.policies.estimator.models import load_state_dict, resolve_path
+from visreach.plugins.policies.estimator.policy import EstimatorConfig, EstimatorPolicy
 
 from .network import OUTPUTS, TinyTaxiNet
 
@@ -25,7 +26,7 @@ class Gains(BaseModel):
     he: float = Field(-0.44, description="steering (deg) per degree of estimated heading error")
 
 
-class TinyTaxiNetConfig(_Base):
+class TinyTaxiNetConfig(EstimatorConfig):
     weights: str = Field(
         ..., description="state_dict of the 128-16-8-8-2 network (torch.save), relative to the spec's folder"
     )

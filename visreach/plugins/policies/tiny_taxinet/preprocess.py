@@ -1,26 +1,66 @@
-"""TinyTaxiNet preprocessing (shared with the `torch-estimator` policy's `preprocess: tiny-taxinet`).
+"""TinyTaxiNet preprocessing (also the `torch-estimator` policy's `preprocess: tiny-taxinet`).
 
 uint8 RGB images [B, H, W, 3] -> grayscale -> crop -> resize to 256x128 (width x height) -> each
 16x16 block reduced to the mean of its 16 brightest pixels (an 8x16 image) -> re-centred to mean
-0.5 per image -> clipped to [0, 1] -> [B, 128] float32, row by row. Vectorised in torch (topk over
-the 256 pixels of each block), no loop over images.
+0.5 per image -> clipped to [0, 1] -> [B, 128] float32, row by row.
 """
 
-from visreach.plugins.policies.estimator import (
-    LUMA,
-    TINY_TAXINET_BLOCK,
-    TINY_TAXINET_BRIGHTEST,
-    TINY_TAXINET_SIZE,
-    tiny_taxinet_features,
-)
+from __future__ import annotations
 
-preprocess = tiny_taxinet_features
+import numpy as np
+import torch
 
-__all__ = [
-    "LUMA",
-    "TINY_TAXINET_BLOCK",
-    "TINY_TAXINET_BRIGHTEST",
-    "TINY_TAXINET_SIZE",
-    "preprocess",
-    "tiny_taxinet_features",
-]
+from visreach.plugins.policies.estimator.preprocess import Crop, check_crop, check_image_shape, resize
+
+# ITU-R 601-2 luma, as PIL's convert("L").
+LUMA = (0.299, 0.587, 0.114)
+
+SIZE = (256, 128)  # (width, height) after resizing
+BLOCK = 16  # block side, pixels
+BRIGHTEST = 16  # pixels averaged per block
+
+
+def preprocess(
+    observations: np.ndarray | torch.Tensor, crop: Crop | None = None, what: str = "tiny-taxinet", chunk: int = 256
+) -> torch.Tensor:
+    """Images [B, H, W, 3] -> TinyTaxiNet features [B, 128] (float32), as the module docstring says.
+
+    Vectorised over the batch (numpy partition over each block's 256 pixels), in chunks of `chunk`
+    images so memory stays bounded.
+    """
+    if isinstance(observations, torch.Tensor):
+        observations = observations.detach().cpu().numpy()
+    arr = np.asarray(observations)
+    if arr.ndim == 3:  # [B, H, W] grayscale
+        arr = arr[..., None]
+    check_image_shape(arr.shape, what)
+    if crop is not None:
+        check_crop(crop, arr.shape[2], arr.shape[1])
+        left, top, right, bottom = crop
+        arr = arr[:, top:bottom, left:right]
+    scale = 1.0 / 255.0 if arr.dtype == np.uint8 else 1.0
+    luma = (np.asarray(LUMA, dtype=np.float32) * np.float32(scale)).astype(np.float32)
+    k = BLOCK
+    width, height = SIZE
+    rows, cols = height // k, width // k  # 8, 16
+    keep = k * k - BRIGHTEST
+    n = arr.shape[0]
+    out = np.empty((n, rows * cols), dtype=np.float32)
+    for start in range(0, n, chunk):
+        x = arr[start : start + chunk]
+        b = x.shape[0]
+        if x.shape[-1] == 1:
+            gray = x[..., 0].astype(np.float32) * np.float32(scale)
+        else:
+            gray = x[..., :3].astype(np.float32) @ luma  # [b, H, W]
+        if gray.shape[1:] != (height, width):
+            gray = resize(torch.from_numpy(np.ascontiguousarray(gray)), SIZE).numpy()
+        blocks = gray.reshape(b, rows, k, cols, k).transpose(0, 1, 3, 2, 4).reshape(b, rows, cols, k * k)
+        small = np.partition(blocks, keep, axis=-1)[..., keep:].mean(axis=-1, dtype=np.float32)
+        small += np.float32(0.5) - small.mean(axis=(1, 2), keepdims=True, dtype=np.float32)
+        np.clip(small, 0.0, 1.0, out=small)
+        out[start : start + b] = small.reshape(b, rows * cols)
+    return torch.from_numpy(out)
+
+
+tiny_taxinet_features = preprocess  # the name the training script imports

@@ -1,0 +1,253 @@
+"""Model files: finding them, telling their format apart cheaply, and loading them without running
+code that came with them.
+
+What each format can carry (docs/security.md):
+- a state_dict (`torch.save(net.state_dict())`) or a `.safetensors` file: tensors only; read with
+  `weights_only=True` (or safetensors), so loading runs nothing;
+- ONNX (`.onnx`): a graph of ONNX operators, no code; run by onnxruntime;
+- an exported program (`.pt2`): inspected first (`pt2.inspect_pt2`), refused unless it holds only
+  tensors and a graph of torch operators;
+- TorchScript (`torch.jit.save`): a program in TorchScript, which calls torch operators and is read
+  by TorchScript's own unpickler (no Python objects); loaded only by `verify`, never by `validate`.
+A plain pickle (`torch.save(net)`) is refused everywhere: unpickling it can run any code.
+"""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+import zipfile
+from pathlib import Path
+from typing import Literal, Mapping
+
+from visreach.core.contracts import System
+from visreach.core.errors import UserError
+
+from .pt2 import inspect_pt2
+
+Format = Literal["torchscript", "pt2", "onnx"]
+WHAT = "policy.config.model: the model file"
+
+
+def resolve_path(path: str | Path, system: System) -> Path:
+    p = Path(path).expanduser()
+    return p if p.is_absolute() else Path(system.spec_dir) / p
+
+
+def existing_file(path: Path, what: str) -> Path:
+    if not path.exists():
+        raise UserError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise UserError(f"{what} {path} is not a file")
+    return path
+
+
+def first_line(exc: BaseException, limit: int = 160) -> str:
+    text = str(exc).strip()
+    first = text.splitlines()[0] if text else ""
+    if len(first) > limit:
+        first = first[: limit - 3] + "..."
+    return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+
+
+def device(name: str):
+    import torch
+
+    try:
+        dev = torch.device(name)
+        torch.empty(0, device=dev)
+    except (RuntimeError, AssertionError, ValueError) as exc:
+        raise UserError(f"the torch device {name!r} is not usable here: {exc}") from None
+    return dev
+
+
+def _zip_names(path: Path) -> list[str] | None:
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return zf.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return None
+
+
+def model_format(path: Path) -> Format:
+    """The format of a model file, from its name and its zip directory; reads no pickle, runs nothing.
+
+    UserError for a missing file, or one that is none of the three (a pickle of a whole network,
+    `torch.save(net)`, is refused here: it would run code when read)."""
+    existing_file(path, WHAT)
+    if path.suffix == ".onnx":
+        return "onnx"
+    if path.suffix == ".pt2":
+        inspect_pt2(path)
+        return "pt2"
+    names = _zip_names(path)
+    if names is None:
+        raise UserError(
+            f"{WHAT} {path} is not a TorchScript archive (not a zip file); save the network with "
+            "torch.jit.save(torch.jit.script(net), path), torch.export.save(...) to a .pt2 file, or "
+            "torch.onnx.export(...) to a .onnx file"
+        )
+    if not any("/code/" in n for n in names) or not any(n.endswith("/constants.pkl") for n in names):
+        pickled = any(n.endswith("/data.pkl") for n in names)
+        raise UserError(
+            f"{WHAT} {path} is not a TorchScript archive"
+            + (" but a pickle written by torch.save, which is refused: reading a pickle can run any code" if pickled else "")
+            + "; save the network with torch.jit.save(torch.jit.script(net), path), torch.export.save(...) "
+            "to a .pt2 file, or torch.onnx.export(...) to a .onnx file (a state_dict needs a built-in "
+            "architecture, such as the tiny-taxinet policy's)"
+        )
+    return "torchscript"
+
+
+class OnnxNetwork:
+    """An ONNX model run by onnxruntime, called like a torch module: float32 tensor in, tensor out."""
+
+    def __init__(self, path: Path, device_name: str = "cpu"):
+        try:
+            import onnxruntime as ort
+        except ImportError:
+            raise UserError(
+                f"{WHAT} {path} is an ONNX model, and onnxruntime is not installed: "
+                "pip install 'visreach[onnx]' (or pip install onnxruntime)"
+            ) from None
+        providers = ["CPUExecutionProvider"]
+        if device_name.startswith("cuda") and "CUDAExecutionProvider" in ort.get_available_providers():
+            providers.insert(0, "CUDAExecutionProvider")
+        options = ort.SessionOptions()
+        options.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(str(path), sess_options=options, providers=providers)
+        except Exception as exc:
+            raise UserError(f"{WHAT} {path} is not an ONNX model onnxruntime can run ({first_line(exc)})") from None
+        inputs = self.session.get_inputs()
+        if len(inputs) != 1:
+            raise UserError(
+                f"{WHAT} {path} takes {len(inputs)} inputs ({', '.join(i.name for i in inputs)}); "
+                "the policy feeds one: the preprocessed observation"
+            )
+        self.input = inputs[0].name
+        # declared input shape, None where a dimension is symbolic (the batch)
+        self.input_shape = tuple(d if isinstance(d, int) else None for d in inputs[0].shape)
+
+    def __call__(self, x):
+        import numpy as np
+        import torch
+
+        array = np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float32)
+        return torch.from_numpy(np.asarray(self.session.run(None, {self.input: array})[0]))
+
+    def to(self, _device):
+        return self
+
+    def eval(self):
+        return self
+
+
+def load_model(path: Path, device_name: str = "cpu"):
+    """A user's network from `path`, called as `network(x: torch.Tensor) -> torch.Tensor`: ONNX
+    (`.onnx`), an exported program (`.pt2`, with a dynamic batch dimension) or TorchScript. The
+    format is checked first (`model_format`); every failure is a UserError naming the file."""
+    import logging
+
+    import torch
+
+    kind = model_format(path)
+    if kind == "onnx":
+        return OnnxNetwork(path, device_name)
+    dev = device(device_name)
+    if kind == "pt2":
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                logging.getLogger("torch.export").disabled = True
+                try:
+                    program = torch.export.load(str(path))
+                finally:
+                    logging.getLogger("torch.export").disabled = False
+            return program.module().to(dev)
+        except Exception as exc:
+            raise UserError(
+                f"{WHAT} {path} is not an exported program ({first_line(exc)}); save one with "
+                "torch.export.save(torch.export.export(net, (example,), dynamic_shapes=...), path)"
+            ) from None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch 2.13 marks TorchScript deprecated; it still loads
+            model = torch.jit.load(str(path), map_location=dev)
+    except Exception as exc:  # torch raises RuntimeError, ValueError, zip errors, ... for bad files
+        raise UserError(
+            f"{WHAT} {path} is not a TorchScript network ({first_line(exc)}); save one with "
+            "torch.jit.save(torch.jit.script(net), path), or an exported program as a .pt2 file"
+        ) from None
+    model.eval()
+    return model
+
+
+def _read_tensors(path: Path, what: str):
+    import torch
+
+    if path.suffix == ".safetensors":
+        try:
+            from safetensors.torch import load_file
+        except ImportError:
+            raise UserError(f"{what} {path} is a safetensors file: pip install safetensors") from None
+        try:
+            return load_file(str(path), device="cpu")
+        except Exception as exc:
+            raise UserError(f"{what} {path} cannot be read as a safetensors file ({first_line(exc)})") from None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. torch's note on foreign pickle protocols
+            return torch.load(str(path), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise UserError(
+            f"{what} {path} cannot be read as torch weights: it holds objects other than tensors, "
+            "which are refused (weights are read with weights_only=True, so a weights file can run no "
+            "code); save a plain state_dict with torch.save(net.state_dict(), path)"
+        ) from None
+    except Exception as exc:  # RuntimeError, EOFError, IndexError, zipfile errors, ...
+        raise UserError(
+            f"{what} {path} cannot be read as torch weights: it is corrupt or was not written by "
+            f"torch.save ({first_line(exc)}); it must be a state_dict saved with torch.save(net.state_dict(), path)"
+        ) from None
+
+
+def load_state_dict(path: Path, module, what: str = "the weights file"):
+    """Load a state_dict file (`torch.save(net.state_dict())`, read with weights_only=True, or a
+    `.safetensors` file) into `module`.
+
+    A missing, corrupt or mismatched file (other keys, other shapes, not a state_dict, non-finite
+    values) is a UserError that names the file and what is wrong.
+    """
+    import torch
+
+    existing_file(path, what)
+    state = _read_tensors(path, what)
+    if isinstance(state, Mapping) and "state_dict" in state and isinstance(state["state_dict"], Mapping):
+        state = state["state_dict"]
+    if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise UserError(
+            f"{what} {path} holds a {type(state).__name__}, not a state_dict (a mapping of names to "
+            "tensors saved with torch.save(net.state_dict(), path))"
+        )
+    expected = module.state_dict()
+    missing = [k for k in expected if k not in state]
+    unexpected = [k for k in state if k not in expected]
+    problems = []
+    if missing:
+        problems.append("missing " + ", ".join(missing))
+    if unexpected:
+        problems.append("unexpected " + ", ".join(map(str, unexpected)))
+    for k, v in expected.items():
+        if k in state and tuple(state[k].shape) != tuple(v.shape):
+            problems.append(f"{k} has shape {list(state[k].shape)}, expected {list(v.shape)}")
+    if problems:
+        raise UserError(
+            f"{what} {path} does not match the {type(module).__name__} architecture: " + "; ".join(problems)
+        )
+    bad = [k for k in expected if state[k].is_floating_point() and not torch.isfinite(state[k]).all()]
+    if bad:
+        raise UserError(f"{what} {path} has non-finite values (NaN or inf) in " + ", ".join(bad))
+    module.load_state_dict({k: state[k].to(expected[k].dtype) for k in expected})
+    module.eval()
+    return module

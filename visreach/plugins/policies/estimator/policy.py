@@ -1,0 +1,235 @@
+"""The estimator policy: a network estimates named quantities from the observation, then a
+state-feedback law, written as spec expressions over those estimates, gives the controls.
+
+Subclasses supply the network, its preprocessing and the law (`torch-estimator` from the config,
+`tiny-taxinet` from its built-in architecture). The estimates are returned as diagnostics (one
+value per state), for error heat maps.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import ClassVar, Mapping
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from visreach.core.contracts import Action, Policy, System
+from visreach.core.errors import UserError
+from visreach.core.expr import BatchFunction
+
+from .models import device as _device
+from .preprocess import Crop
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+class EstimatorConfig(BaseModel):
+    """What every estimator policy's config holds: the crop, batching and the torch device."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    crop: Crop | None = Field(
+        None,
+        description="crop box (left, top, right, bottom) in pixels of the sensor image, right/bottom "
+        "exclusive; applied before resizing (image and tiny-taxinet preprocessing). Default: the whole image",
+    )
+    batch_size: int = Field(4096, gt=0, description="observations run through the network at once")
+    device: str = Field("cpu", description="torch device, e.g. cpu or cuda:0")
+    threads: int | None = Field(
+        None, gt=0, description="torch intra-op threads in this process (torch.set_num_threads); default: leave as is"
+    )
+
+    @field_validator("crop")
+    @classmethod
+    def _crop_box(cls, crop):
+        if crop is not None:
+            left, top, right, bottom = crop
+            if min(crop) < 0 or right <= left or bottom <= top:
+                raise ValueError(
+                    f"a crop box is (left, top, right, bottom) in pixels with 0 <= left < right and "
+                    f"0 <= top < bottom, got {list(crop)}"
+                )
+        return crop
+
+
+class EstimatorPolicy(Policy):
+    """Network estimates from observations, then controls = law(estimates, states, parameters).
+
+    `encode` runs the preprocessing and the network once per rendered image and gives the estimates
+    [B, E]; `act` evaluates the law on the estimates and the true states, and returns the estimates
+    as diagnostics. Subclasses supply `load_network`, `preprocess_of`, `estimates_of` and `law_of`
+    (classmethods of the config, so `check` can validate a spec without building the policy).
+    """
+
+    diagnostics: ClassVar[tuple[str, ...]] = ()
+
+    # -- what a subclass supplies ------------------------------------------------------------
+
+    @classmethod
+    def load_network(cls, config, system: System) -> tuple[object, str]:
+        """(network, the file it came from): `network(x: torch.Tensor) -> torch.Tensor`; raise
+        UserError naming the file if it is bad. Only `verify` calls this for a file that can carry
+        code."""
+        raise NotImplementedError
+
+    @classmethod
+    def check_network(cls, config, system: System) -> None:
+        """What `validate` checks of the network without running any code from its file: by
+        default, loading it (right for formats that hold only tensors)."""
+        cls.load_network(config, system)
+
+    @classmethod
+    def preprocess_of(cls, config) -> str:
+        return config.preprocess
+
+    @classmethod
+    def estimates_of(cls, config) -> tuple[str, ...]:
+        return tuple(config.estimates)
+
+    @classmethod
+    def law_of(cls, config, system: System) -> Mapping[str, object]:
+        return dict(config.law)
+
+    @classmethod
+    def diagnostics_for(cls, config) -> tuple[str, ...]:
+        """The diagnostics this config gives: the estimate names."""
+        return cls.estimates_of(config)
+
+    # -- validation --------------------------------------------------------------------------
+
+    @classmethod
+    def compile(cls, config, system: System) -> BatchFunction:
+        """The law over (estimates..., states...) with the parameters folded in; UserError if bad."""
+        estimates = cls.estimates_of(config)
+        law = cls.law_of(config, system)
+        where = "policy.config.estimates"
+        for e in estimates:
+            if not _NAME.match(e):
+                raise UserError(f"{where}: the estimate name {e!r} is not a valid name")
+        if len(set(estimates)) != len(estimates):
+            raise UserError(f"{where}: the estimate names {list(estimates)} repeat a name")
+        for e in estimates:
+            if e in system.states:
+                raise UserError(
+                    f"{where}: the estimate {e!r} has the name of a state; name estimates apart from "
+                    f"the states ({', '.join(system.states)}) so the law can tell them apart"
+                )
+            if e in system.parameters:
+                raise UserError(f"{where}: the estimate {e!r} has the name of a parameter")
+        if cls.preprocess_of(config) == "none" and config.crop is not None:
+            raise UserError("policy.config.crop: crop needs an image preprocessing (image or tiny-taxinet), not 'none'")
+        unknown = [c for c in law if c not in system.controls]
+        if unknown:
+            raise UserError(
+                f"policy.config.law: {', '.join(map(repr, unknown))} "
+                f"{'is not a control' if len(unknown) == 1 else 'are not controls'} of the system "
+                f"(controls: {', '.join(system.controls) or 'none'})"
+            )
+        missing = [c for c in system.controls if c not in law]
+        if missing:
+            raise UserError(
+                f"policy.config.law: no expression for the control{'s' if len(missing) > 1 else ''} "
+                f"{', '.join(map(repr, missing))} (the law needs one expression per control: "
+                f"{', '.join(system.controls)})"
+            )
+        return BatchFunction(
+            [law[c] for c in system.controls],
+            inputs=list(estimates) + list(system.states),
+            parameters=system.parameters,
+            where=[f"policy.config.law.{c}" for c in system.controls],
+        )
+
+    @classmethod
+    def check(cls, config, system: System) -> None:
+        cls.compile(config, system)
+        _device(config.device)
+        cls.check_network(config, system)
+
+    # -- building ------------------------------------------------------------------------------
+
+    def __init__(self, config, system: System):
+        import torch
+
+        from .preprocess import PREPROCESSORS
+
+        super().__init__(config, system)
+        self.law = self.compile(config, system)
+        if getattr(config, "threads", None):
+            torch.set_num_threads(int(config.threads))
+        self.device = _device(config.device)
+        network, self.source = self.load_network(config, system)  # source: the file, named in errors
+        self.network = network.to(self.device)
+        try:
+            self.network.eval()
+        except NotImplementedError:  # exported programs' modules have no train/eval modes
+            pass
+        self.preprocess_name = self.preprocess_of(config)
+        self.preprocess = PREPROCESSORS[self.preprocess_name]
+        self.crop = tuple(config.crop) if config.crop is not None else None
+        self.estimates = self.estimates_of(config)
+        # The estimate names are this policy's diagnostics (the instance's; see diagnostics_for).
+        self.diagnostics = self.estimates
+
+    # -- running ---------------------------------------------------------------------------
+
+    def encode(self, observations: np.ndarray) -> np.ndarray:
+        """observations [B, ...] -> estimates [B, len(estimates)] (float64), once per image."""
+        import torch
+
+        with torch.inference_mode():
+            return self._encode(observations)
+
+    def _encode(self, observations: np.ndarray) -> np.ndarray:
+        import torch
+
+        n = len(observations)
+        out = np.empty((n, len(self.estimates)), dtype=np.float64)
+        bs = int(self.config.batch_size)
+        for start in range(0, n, bs):
+            chunk = observations[start : start + bs]
+            x = self.preprocess(chunk, self.crop, self.name).to(self.device)
+            try:
+                y = self.network(x)
+            except Exception as exc:
+                first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+                raise UserError(
+                    f"{self.name}: the network from {self.source} failed on input of shape "
+                    f"{list(x.shape)} ({self.preprocess_name} preprocessing): {first}"
+                ) from None
+            if isinstance(y, (tuple, list)) and len(y) == 1:
+                y = y[0]
+            if not isinstance(y, torch.Tensor):
+                raise UserError(
+                    f"{self.name}: the network from {self.source} returned a {type(y).__name__}, not a tensor"
+                )
+            if y.ndim == 1 and len(self.estimates) == 1:
+                y = y[:, None]
+            if y.ndim != 2 or y.shape != (x.shape[0], len(self.estimates)):
+                raise UserError(
+                    f"{self.name}: the network from {self.source} returned shape {list(y.shape)} for "
+                    f"{x.shape[0]} observations; expected [{x.shape[0]}, {len(self.estimates)}] for the "
+                    f"estimates {list(self.estimates)}"
+                )
+            out[start : start + x.shape[0]] = y.detach().to("cpu", torch.float64).numpy()
+        return out
+
+    def act(self, features: np.ndarray, states: np.ndarray) -> Action:
+        """features: the estimates from `encode` [B, E]; states [B, n] -> controls [B, m]."""
+        est = np.asarray(features, dtype=np.float64)
+        states = np.asarray(states, dtype=np.float64)
+        if est.ndim != 2 or est.shape[1] != len(self.estimates):
+            raise ValueError(
+                f"{self.name}: act takes the estimates from encode [B, {len(self.estimates)}], got {est.shape}"
+            )
+        if states.ndim != 2 or states.shape != (est.shape[0], len(self.system.states)):
+            raise ValueError(f"expected states [{est.shape[0]}, {len(self.system.states)}], got {states.shape}")
+        controls = self.law(np.concatenate([est, states], axis=1))
+        diagnostics = {name: est[:, i].copy() for i, name in enumerate(self.estimates)}
+        return Action(controls=controls, diagnostics=diagnostics)
+
+    def run(self, observations: np.ndarray, states: np.ndarray) -> Action:
+        """encode then act: observations [B, ...] and states [B, n] -> Action."""
+        return self.act(self.encode(observations), states)
+
+

@@ -1,0 +1,90 @@
+"""Built-in preprocessing of observations (numpy arrays, as the sensor gives them) into the float32
+tensor a network takes."""
+
+from __future__ import annotations
+
+from typing import Callable, Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from visreach.core.errors import UserError
+
+Crop = tuple[int, int, int, int]
+
+
+def as_images(observations: np.ndarray | torch.Tensor, what: str) -> torch.Tensor:
+    """[B, H, W, C] uint8 (0..255) or float (0..1) images -> float32 tensor [B, C, H, W] in 0..1."""
+    x = torch.as_tensor(np.asarray(observations)) if not isinstance(observations, torch.Tensor) else observations
+    if x.ndim == 3:  # [B, H, W] grayscale
+        x = x.unsqueeze(-1)
+    check_image_shape(tuple(x.shape), what)
+    if x.dtype == torch.uint8:
+        x = x.to(torch.float32) / 255.0
+    else:
+        x = x.to(torch.float32)
+    return x.permute(0, 3, 1, 2)
+
+
+def check_image_shape(shape: tuple[int, ...], what: str) -> None:
+    if len(shape) != 4 or shape[-1] not in (1, 3, 4):
+        raise UserError(
+            f"{what}: expected images [B, H, W, 3] (or 1 or 4 channels), got an array of shape {tuple(shape)}"
+        )
+
+
+def check_crop(crop: Crop, w: int, h: int) -> None:
+    left, top, right, bottom = crop
+    if not (0 <= left < right <= w and 0 <= top < bottom <= h):
+        raise UserError(
+            f"policy.config.crop: the crop box (left, top, right, bottom) = {tuple(crop)} does not fit in "
+            f"the {w}x{h} (width x height) image of the sensor"
+        )
+
+
+def crop_images(x: torch.Tensor, crop: Crop | None) -> torch.Tensor:
+    """Crop [B, C, H, W] to the box (left, top, right, bottom), in pixels, right/bottom exclusive."""
+    if crop is None:
+        return x
+    check_crop(crop, x.shape[-1], x.shape[-2])
+    left, top, right, bottom = crop
+    return x[..., top:bottom, left:right]
+
+
+def resize(gray: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """[B, H, W] -> [B, height, width], bilinear with antialiasing (as PIL's BILINEAR resize)."""
+    width, height = size
+    if gray.shape[-2:] == (height, width):
+        return gray
+    return F.interpolate(
+        gray.unsqueeze(1), size=(height, width), mode="bilinear", align_corners=False, antialias=True
+    )[:, 0]
+
+
+def _none(observations, crop, what):
+    x = observations if isinstance(observations, torch.Tensor) else torch.as_tensor(np.asarray(observations))
+    return x.to(torch.float32)
+
+
+def _image(observations, crop, what):
+    return crop_images(as_images(observations, what), crop).contiguous()
+
+
+def _tiny_taxinet(observations, crop, what):
+    from visreach.plugins.policies.tiny_taxinet.preprocess import preprocess
+
+    return preprocess(observations, crop, what)
+
+
+Preprocess = Callable[[np.ndarray, "Crop | None", str], torch.Tensor]
+
+PREPROCESSORS: dict[str, Preprocess] = {
+    # the observation as float32, unchanged
+    "none": _none,
+    # images [B, H, W, C] (uint8 0..255 or float 0..1) -> float32 [B, C, H, W] in 0..1, cropped
+    "image": _image,
+    # TinyTaxiNet: grayscale, crop, 256x128, 16x16 blocks -> mean of 16 brightest, mean 0.5 -> [B, 128]
+    "tiny-taxinet": _tiny_taxinet,
+}
+PreprocessName = Literal["none", "image", "tiny-taxinet"]

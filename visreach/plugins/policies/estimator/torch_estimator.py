@@ -1,0 +1,49 @@
+"""The `torch-estimator` policy: a user's network, a TorchScript file, an exported program (.pt2)
+or an ONNX model, estimates named quantities; a spec-expression law gives the controls. A user
+plugs in a network without writing Python."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from visreach.core.contracts import System
+
+from .models import load_model, model_format, resolve_path
+from .policy import EstimatorConfig, EstimatorPolicy
+from .preprocess import PreprocessName
+
+
+class TorchEstimatorConfig(EstimatorConfig):
+    model: str = Field(
+        ...,
+        description="the network: an ONNX model (.onnx, needs onnxruntime), an exported program (.pt2, "
+        "torch.export.save, with a dynamic batch dimension) or a TorchScript file (torch.jit.save); "
+        "relative to the spec's folder",
+    )
+    preprocess: PreprocessName = Field(
+        "none",
+        description="built-in preprocessing of the observation: none (float32 as is), image "
+        "([B,H,W,C] -> [B,C,H,W] in 0..1), tiny-taxinet ([B,128] TinyTaxiNet features)",
+    )
+    estimates: list[str] = Field(..., min_length=1, description="names of the network's outputs, in order")
+    law: dict[str, str | float] = Field(
+        ..., description="one expression per control, over the estimates, the states and the parameters"
+    )
+
+
+class TorchEstimatorPolicy(EstimatorPolicy):
+    """A user's TorchScript network estimates named quantities; a spec-expression law gives the controls."""
+
+    name = "torch-estimator"
+    Config = TorchEstimatorConfig
+
+    @classmethod
+    def load_network(cls, config: TorchEstimatorConfig, system: System):
+        path = resolve_path(config.model, system)
+        return load_model(path, config.device), str(path)
+
+    @classmethod
+    def check_network(cls, config: TorchEstimatorConfig, system: System) -> None:
+        # validate runs no code from the file: the format is checked (a .pt2 archive is inspected),
+        # nothing is loaded
+        model_format(resolve_path(config.model, system))
