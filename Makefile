@@ -1,7 +1,7 @@
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup verify test weights bench clean
+.PHONY: setup verify test weights bench schema clean
 
 setup: $(VENV)/.installed
 
@@ -19,6 +19,11 @@ test: setup
 
 bench: setup
 	$(BIN)/python benchmarks/solver.py
+	$(BIN)/python benchmarks/startup.py
+
+# The JSON Schema the shipped specs point to; tests/core/test_cli.py checks it is current.
+schema: setup
+	VISREACH_PLUGINS= $(BIN)/visreach schema --out docs   # the built-ins only
 
 clean:
 	rm -rf runs .pytest_cache

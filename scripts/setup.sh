@@ -37,5 +37,5 @@ fi
 PIP="$VENV/bin/python -m pip --disable-pip-version-check -q"
 # torch first and pinned: left to the resolver, it pulls a multi-GB CUDA build.
 $VENV/bin/python -c "import torch" 2>/dev/null || $PIP install torch==2.13.0
-$PIP install -e ".[test,ray]"
+$PIP install -e ".[test,ray,render]"
 touch "$VENV/.installed"

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import click
 import h5py
 import jsonschema
 import yaml
@@ -114,3 +115,59 @@ def test_listing_plugins_and_validating_import_no_heavy_package():
     r = subprocess.run([sys.executable, "-c", code, str(SPECS / "taxinet-ideal.yaml")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
+# These write one file that another command takes as its input (a data set, a monitor, weights).
+FILE_OUT = {"dataset", "train-monitor", "retrain"}
+
+
+def test_every_option_of_every_command_has_help_and_quiet():
+    from visreach.cli.main import cli
+
+    for name, command in cli.commands.items():
+        params = [p for p in command.params if isinstance(p, click.Option)]
+        assert any(p.name == "quiet" for p in params), f"{name} has no --quiet"
+        bare = [p.opts[0] for p in params if not p.help]
+        assert not bare, f"visreach {name}: options without help: {bare}"
+        outs = [p for p in params if p.name == "out"]
+        if name not in FILE_OUT:
+            assert all(p.metavar == "DIR" for p in outs), f"visreach {name} --out is not a folder"
+
+
+def test_at_and_from_are_one_option(tmp_path):
+    for option in ("--at", "--from"):
+        r = run("render", SPECS / "taxinet-ideal.yaml", option, "px=1,py=110,theta=-3", "--quiet", cwd=tmp_path)
+        assert r.returncode == 0 and "[1.0, 110.0, -3.0]" in r.stdout, r.stderr
+
+
+def test_progress_lines_when_output_is_not_a_terminal():
+    import io
+
+    from visreach.core.progress import Reporter
+
+    now = [0.0]
+    stream = io.StringIO()
+    reporter = Reporter(every=10, stream=stream, clock=lambda: now[0])
+    with reporter.task("sampling nominal", total=1000, unit="states") as advance:
+        for _ in range(10):
+            now[0] += 4.0
+            advance(50)
+    lines = stream.getvalue().splitlines()
+    # a line each time 10 s have passed (at 12, 24 and 36 s of the 40), then the closing one
+    assert lines[0] == "sampling nominal: 150/1,000 states (15%), 12.5 states/s, about 1 min 8 s left"
+    assert len(lines) == 4 and lines[-1] == "sampling nominal: 500/1,000 states (50%) in 40 s"
+    silent = io.StringIO()
+    with Reporter(enabled=False, stream=silent).task("x", total=3, unit="states") as advance:
+        advance(3)
+    assert silent.getvalue() == ""
+
+
+def test_the_shipped_schema_is_what_visreach_schema_writes(tmp_path):
+    """The specs' first line points editors at docs/visreach.schema.json: it must exist and be current."""
+    r = run("schema", "--out", tmp_path, "--quiet")
+    assert r.returncode == 0, r.stderr
+    shipped = SPECS.parent / "docs" / "visreach.schema.json"
+    assert json.loads(shipped.read_text()) == json.loads((tmp_path / "visreach.schema.json").read_text()), \
+        "docs/visreach.schema.json is stale: run `make schema` (visreach schema --out docs)"
+    for spec in SPECS.glob("*.yaml"):
+        assert spec.read_text().startswith("# yaml-language-server: $schema=../docs/visreach.schema.json")

@@ -9,19 +9,11 @@ from pathlib import Path
 import click
 
 from ..core.errors import UserError
+from .options import default_out, load, logger, quiet_option, run_overrides, set_option
 
 
 def _loaded(spec: str, run_dir: Path, overrides):
-    from ..core.loader import load_spec
-
-    if not Path(spec).exists():
-        raise UserError(f"{spec}: no such spec file")
-    if not overrides:  # the run's own grid: the --set values it was made with
-        try:
-            overrides = tuple(json.loads((run_dir / "summary.json").read_text()).get("overrides") or ())
-        except (OSError, ValueError):
-            overrides = ()
-    return load_spec(Path(spec), tuple(overrides))
+    return load(spec, run_overrides(run_dir, overrides))  # the run's own grid unless --set says otherwise
 
 
 def _mode_id(text: str | None) -> int | None:
@@ -51,8 +43,9 @@ def _mode_id(text: str | None) -> int | None:
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the control box's position.")
 @click.option("--report/--no-report", "rebuild", default=True, show_default=True,
               help="Rebuild the run's report.html with the verdicts.")
-@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a spec value (repeatable).")
-def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seconds, seed, rebuild, overrides):
+@set_option
+@quiet_option
+def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seconds, seed, rebuild, overrides, quiet):
     """Which image region causes each failure mode: occlusion maps, then masked re-simulation."""
     from ..analysis.data import from_h5
     from ..analysis.explanation import Options, explain_mode
@@ -60,11 +53,8 @@ def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seco
     from ..analysis.trajectories import open_loop
     from ..report.attribution import write_figures
 
-    run_dir = Path(run) if run else None
-    if run_dir is None:
-        from ..core.loader import load_spec
-
-        run_dir = Path("runs") / load_spec(Path(spec), overrides).name
+    log = logger(quiet)
+    run_dir = Path(run) if run else default_out(load(spec, overrides))
     if not (run_dir / "results.h5").exists():
         raise UserError(f"--run {run_dir}: no results.h5 here; run `visreach verify {spec} --out {run_dir}` first")
     loaded = _loaded(spec, run_dir, overrides)
@@ -86,7 +76,7 @@ def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seco
         raise UserError(f"--mode {mode}: no such mode (modes: {have})")
     options = Options(frames=frames, patch=patch, fill=fill, max_renders=max_renders, max_seconds=max_seconds,
                       seed=seed)
-    click.echo(f"explain: {len(todo)} mode(s); budget per mode {max_renders} renders and {max_seconds:g} s; "
+    log(f"explain: {len(todo)} mode(s); budget per mode {max_renders} renders and {max_seconds:g} s; "
                f"fill {fill}, {frames} frame(s), seed {seed}")
     folder = run_dir / "explain"
     loops: dict = {}
@@ -97,7 +87,7 @@ def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seco
             for name in (fs.actual, fs.reference):
                 if name not in loops:
                     loops[name] = open_loop(datas[name].variant)
-            j = explain_mode(fs, m, datas, folder, options, log=click.echo, loops=loops)
+            j = explain_mode(fs, m, datas, folder, options, log=log, loops=loops)
             if not j.get("reused"):
                 j["figures"] = write_figures(folder, j)
                 (folder / f"{j['tag']}.json").write_text(json.dumps(j, indent=2) + "\n")
@@ -118,9 +108,7 @@ def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seco
     if rebuild:
         from ..report.write import write_report_from_run
 
-        write_report_from_run(loaded, run_dir, log=click.echo)
+        write_report_from_run(loaded, run_dir, log=log)
 
 
-def register(cli) -> None:
-    if explain.name not in cli.commands:
-        cli.add_command(explain)
+COMMANDS = (explain,)

@@ -2,31 +2,15 @@
 
 from __future__ import annotations
 
-import json
-import sys
 import time
 from pathlib import Path
 
 import click
 
 from ..core.errors import UserError
-
-
-def _load(spec: str, overrides):
-    from ..core.loader import load_spec
-
-    if not Path(spec).exists():
-        raise UserError(f"{spec}: no such spec file")
-    return load_spec(Path(spec), tuple(overrides))
-
-
-def _run_overrides(run_dir: Path, overrides) -> tuple:
-    if overrides:
-        return tuple(overrides)
-    try:
-        return tuple(json.loads((run_dir / "summary.json").read_text()).get("overrides") or ())
-    except (OSError, ValueError):
-        return ()
+from .options import load as _load
+from .options import run_overrides as _run_overrides
+from .options import set_option
 
 
 class _Ticker:
@@ -44,9 +28,6 @@ class _Ticker:
         left = (total - done) / rate if rate > 0 else float("nan")
         click.echo(f"{self.what}: {done}/{total} ({rate:.0f}/s, about {left:.0f} s left)", err=True)
 
-
-set_option = click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
-                          help="Override a spec value, as the run was made (default: the run's own --set values).")
 
 
 @click.command()
@@ -126,7 +107,4 @@ def retrain(spec, data, out, variant, original, epochs, repeat, seed, quiet, ove
                f"{record['rmse_on_failing_after']} in {record['seconds']} s -> {out} (record {Path(out).with_suffix('.json')})")
 
 
-def register(cli) -> None:
-    for command in (dataset, train_monitor, retrain):
-        if command.name not in cli.commands:
-            cli.add_command(command)
+COMMANDS = (dataset, train_monitor, retrain)

@@ -67,6 +67,9 @@ class Dynamics(Plugin):
 
 
 class Sensor(Plugin):
+    # True for a sensor that starts a renderer: its first observation may take seconds (shaders).
+    renders: ClassVar[bool] = False
+
     @classmethod
     def pose_states(cls, config: BaseModel) -> tuple[str, ...]:
         """The states that place the camera with this config, (x, y, heading) on the ground plane,

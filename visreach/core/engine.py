@@ -60,6 +60,8 @@ def sample_field(variant: Variant, out: Path, executor: "Executor | int | None",
             note(f"resuming: {int(done.sum())} of {plan.n_batches} batches already stored")
         note(f"sampling {variant.sample_grid.size:,} states ({plan.n_poses:,} observations) "
              f"with {executor.n_workers} worker(s){executor.where}")
+        if getattr(variant.sensor.registration.cls, "renders", False):
+            note("starting renderer (first picture compiles shaders)")
         recipe = Recipe(variant.system, variant.dynamics, variant.sensor, variant.policy, plan)
         stored = sum(plan.rows(b).stop - plan.rows(b).start for b in np.flatnonzero(done)) * plan.per_pose
         with reporter.task(f"sampling {variant.name}", total=variant.sample_grid.size, unit="states",

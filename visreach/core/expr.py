@@ -121,7 +121,12 @@ class _Translator:
                 raise self.fail(f"only numbers are allowed as constants, not {node.value!r}")
             # Constants stay symbolic, so that 1/0 or (-1)**0.5 evaluate to inf or nan, as at run
             # time, instead of raising inside Python's own arithmetic.
-            return SX(float(node.value))
+            try:
+                return SX(float(node.value))
+            except OverflowError:
+                digits = len(str(abs(node.value)))
+                raise self.fail(f"the integer constant of {digits} digits is too large for a number "
+                                "(at most about 1.8e308)") from None
         if isinstance(node, ast.Name):
             if node.id in self.symbols:
                 value = self.symbols[node.id]
@@ -212,7 +217,7 @@ class _Translator:
             raise self.fail(f"{name}() takes no keyword arguments")
         builder, arities = FUNCTIONS[name]
         if len(node.args) not in arities:
-            want = " or ".join(map(str, arities[:2])) + (" or more" if len(arities) > 2 else "")
+            want = _counts(arities)
             raise self.fail(f"{name}() takes {want} argument(s), got {len(node.args)}")
         if any(isinstance(a, ast.Starred) for a in node.args):
             raise self.fail("starred arguments are not allowed")
@@ -222,6 +227,13 @@ class _Translator:
         if name == "max":
             return _fold(ca.fmax, args)
         return builder(*args)
+
+
+def _counts(arities: tuple[int, ...]) -> str:
+    """(1,) -> '1'; (2, 3) -> '2 or 3'; (2, ..., 8) -> 'from 2 to 8'."""
+    if len(arities) > 2 and arities == tuple(range(arities[0], arities[-1] + 1)):
+        return f"from {arities[0]} to {arities[-1]}"
+    return " or ".join(map(str, arities))
 
 
 def _fold(fn, items):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import keyword
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -18,9 +19,10 @@ from pydantic import BaseModel, ValidationError
 
 from .contracts import System
 from .errors import Issue, SpecError, UserError
-from .expr import CONSTANTS, FUNCTIONS, BatchFunction, ExpressionError
+from .expr import CONSTANTS, FUNCTIONS, ExpressionError
 from .grid import Axis, Grid
 from .registry import Registration, Registry, get_registry
+from . import checks
 from .source import Located, dotted, load_file, load_text
 from .sets import obstacle_items
 from .spec import SPEC_VERSION, PluginRef, SensorRef, SetSourceRef, Spec, SystemSpec
@@ -29,6 +31,12 @@ BASE_VARIANT = "nominal"
 DEFAULT_REFERENCE = "ideal"  # the reference variant when the spec names none in report.reference
 # Bytes per solve-grid node while solving: value, field, level sets and scratch, in float64.
 BYTES_PER_NODE = 8 * 24
+# Bytes per sampled state: the field and its controls as stored, the batch's states and scratch.
+BYTES_PER_SAMPLE = 8 * 16
+VARIANT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+# What a variant takes from the main spec when it changes the analysis type: only the sets the new
+# type reads (a brat variant of a brt spec drops `failure` unless it writes one itself).
+TYPE_SETS = {"brt": ("failure",), "brs": ("failure",), "brat": ("goal", "obstacles")}
 
 
 @dataclass(frozen=True)
@@ -102,12 +110,17 @@ class _Collector:
     overridden: set[tuple] = field(default_factory=set)
     issues: list[Issue] = field(default_factory=list)
     seen: set[tuple[str, str]] = field(default_factory=set)
+    variant: tuple = ()  # ("variants", NAME) while a variant is checked
+    cache: dict = field(default_factory=dict)  # set evaluations on a grid, shared by the variants
 
     def add(self, path: tuple, message: str, value: Any = None, has_value: bool = False) -> None:
         key = (dotted(path), message)
         if key in self.seen:
             return
         self.seen.add(key)
+        if self.variant and tuple(path[: len(self.variant)]) != self.variant:
+            # The main spec's text, wrong only once merged with this variant: say which one.
+            message += f" (in variant {self.variant[1]!r}, merged over the main spec)"
         if any(path[: len(o)] == o for o in self.overridden):
             self.issues.append(Issue(dotted(path), message + " (set with --set)", value, None, None, has_value))
             return
@@ -153,6 +166,10 @@ def resolve(located: Located, overrides=(), registry: Registry | None = None, sp
             if name == BASE_VARIANT:
                 out.add(prefix, f"{BASE_VARIANT!r} is the name of the spec's own system; pick another name")
                 continue
+            if not VARIANT_NAME.fullmatch(str(name)):
+                out.add(prefix, "a variant name may hold only letters, digits, '-', '_' and '.', and start with a "
+                        "letter or digit (it names the variant's folder and HDF5 group)", name, True)
+                continue
             if not isinstance(override, dict):
                 out.add(prefix, "a variant must be a mapping (a partial spec merged over the main one)", override, True)
                 continue
@@ -178,18 +195,32 @@ def _check_reference(reference: str | None, names: list[str], out: _Collector) -
                 reference, True)
 
 
-def merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
-    """Deep-merge `override` over `base`. A plugin whose `type` changes takes only its own config."""
+def merge(base: Mapping[str, Any], override: Mapping[str, Any], top: bool = True) -> dict[str, Any]:
+    """Deep-merge a variant's `override` over the main spec.
+
+    A plugin whose `type` changes takes only its own config, but a sensor keeps the main spec's
+    `depends_on` (which states the world's observation depends on) unless the variant sets it.
+    An analysis type change keeps only the sets the new type reads (TYPE_SETS).
+    """
     out = copy.deepcopy(dict(base))
     for key, value in override.items():
         current = out.get(key)
         if isinstance(value, dict) and isinstance(current, dict):
-            if "type" in value and value.get("type") != current.get("type"):
+            if "type" in value and value.get("type") != current.get("type") and key != "analysis":
                 out[key] = copy.deepcopy(value)
+                if top and key == "sensor" and "depends_on" in current and "depends_on" not in value:
+                    out[key]["depends_on"] = copy.deepcopy(current["depends_on"])
             else:
-                out[key] = merge(current, value)
+                out[key] = merge(current, value, top=False)
         else:
             out[key] = copy.deepcopy(value)
+    if top:
+        old = base.get("analysis", {}).get("type") if isinstance(base.get("analysis"), dict) else None
+        new = out.get("analysis", {}).get("type") if isinstance(out.get("analysis"), dict) else None
+        if old != new and new in TYPE_SETS:
+            for name in {n for names in TYPE_SETS.values() for n in names} - set(TYPE_SETS[new]):
+                if name not in override:
+                    out.pop(name, None)
     return out
 
 
@@ -267,6 +298,14 @@ def _where(loc: tuple, prefix: tuple, override: Mapping) -> tuple:
 
 
 def _variant(name, data, prefix, override, spec_dir, registry, out: _Collector) -> Variant | None:
+    out.variant = prefix
+    try:
+        return _check_variant(name, data, prefix, override, spec_dir, registry, out)
+    finally:
+        out.variant = ()
+
+
+def _check_variant(name, data, prefix, override, spec_dir, registry, out: _Collector) -> Variant | None:
     before = len(out.issues)
     where = lambda loc: _where(loc, prefix, override)  # noqa: E731
     try:
@@ -277,13 +316,21 @@ def _variant(name, data, prefix, override, spec_dir, registry, out: _Collector) 
     # Keep checking what did validate, so that one run shows every problem.
     sysspec = spec.system if spec else _part(SystemSpec, data.get("system"))
     if sysspec is None:
+        # The system itself is wrong (a misspelt key, say); the names it declares still let the
+        # expressions, the sets and the plugins' own checks run, so one run shows every problem.
         raw = data.get("system") if isinstance(data.get("system"), dict) else {}
         states, dynamics = raw.get("states"), raw.get("dynamics")
-        if isinstance(states, dict) and isinstance(dynamics, dict) and "type" not in dynamics:
+        expressions = isinstance(states, dict) and isinstance(dynamics, dict) and "type" not in dynamics
+        if expressions:
             _check_dynamics_keys(tuple(map(str, states)), dynamics, where, out)
+        system = checks.provisional_system(raw, spec_dir)
         for kind, (ref, path) in _plugin_refs(spec, data, PluginRef(type="casadi")).items():
-            if ref is not None and kind != "dynamics":
-                _plugin(kind, ref, path, where, spec_dir, None, registry, out)
+            if kind == "dynamics" and not (expressions and system and set(system.dynamics) == set(system.states)):
+                continue
+            if ref is not None:
+                _plugin(kind, ref, path, where, spec_dir, system, registry, out)
+        if system is not None:
+            checks.check_set_texts(checks.raw_sets(data), system, where, out)
         return None
     system, grid, sample_grid, dyn_ref = _system(sysspec, spec, data, where, spec_dir, out)
     refs = _plugin_refs(spec, data, dyn_ref)
@@ -293,9 +340,11 @@ def _variant(name, data, prefix, override, spec_dir, registry, out: _Collector) 
     for kind, (ref, path) in refs.items():
         choices[kind] = _plugin(kind, ref, path, where, spec_dir, system, registry, out) if ref is not None else None
     if spec is None:
+        checks.check_set_texts(checks.raw_sets(data), system, where, out)
         return None
-    sources = _check_sets(spec, data, system, where, spec_dir, registry, out)
-    _check_slices(spec, grid, where, out)
+    sources = _check_sets(spec, data, system, grid, where, spec_dir, registry, out)
+    checks.check_analysis(spec, sample_grid, BYTES_PER_SAMPLE, where, out)
+    checks.check_slices(spec, grid, where, out)
     if len(out.issues) > before or None in choices.values() or None in sources:
         return None
     return Variant(name, spec, system, grid, sample_grid, choices["dynamics"], choices["sensors"],
@@ -330,6 +379,10 @@ def _system(sysspec: SystemSpec, spec: Spec | None, data, where, spec_dir, out: 
         _check_dynamics_keys(states, expressions, where, out)
     sensor = spec.sensor if spec else _part(SensorRef, data.get("sensor", {"type": "state"}))
     depends = tuple(sensor.depends_on) if sensor and sensor.depends_on is not None else states
+    if sensor and sensor.depends_on is not None and not sensor.depends_on:
+        out.add(where(("sensor", "depends_on")), "name at least one state, or leave depends_on out for all of them",
+                [], True)
+        depends = states
     for i, s in enumerate(depends):
         if s not in states:
             out.add(where(("sensor", "depends_on", i)), f"{s!r} is not a state (states: {', '.join(states)})")
@@ -385,7 +438,7 @@ def _check_names(sysspec, where, out: _Collector) -> None:
             seen.setdefault(n, group)
 
 
-def _check_sets(spec: Spec, data: dict, system: System, where, spec_dir, registry, out: _Collector) -> list:
+def _check_sets(spec: Spec, data: dict, system: System, grid: Grid, where, spec_dir, registry, out: _Collector) -> list:
     """Check every set; return the set-source choices of the obstacles, in order (None where one failed)."""
     kind = spec.analysis.type
     if kind in ("brt", "brs") and spec.failure is None:
@@ -393,20 +446,23 @@ def _check_sets(spec: Spec, data: dict, system: System, where, spec_dir, registr
     if kind == "brat" and spec.goal is None:
         out.add(where(("goal",)), "analysis type brat needs a goal set, e.g. goal: (x-1)**2 + (y-2)**2 <= 0.3**2")
     if kind != "brat" and (spec.goal is not None or spec.obstacles is not None):
-        out.add(where(("goal",) if spec.goal is not None else ("obstacles",)), f"goal and obstacles are for analysis type brat, not {kind}")
+        out.add(where(("goal",) if spec.goal is not None else ("obstacles",)),
+                f"goal and obstacles are for analysis type brat, not {kind} (write goal: null or obstacles: null "
+                "in a variant to drop the main spec's)")
     if kind == "brat" and spec.failure is not None:
-        out.add(where(("failure",)), "analysis type brat takes goal and obstacles, not failure")
+        out.add(where(("failure",)), "analysis type brat takes goal and obstacles, not failure (write failure: null "
+                "in a variant to drop the main spec's)")
     sources = []
-    for key, item in set_definitions(spec).items():
+    definitions = set_definitions(spec)
+    before = len(out.issues)
+    checks.check_set_texts(definitions, system, where, out)
+    if len(out.issues) == before:
+        checks.check_sets_on_grid(spec, definitions, system, grid, where, out)
+    for key, item in definitions.items():
         if isinstance(item, SetSourceRef):
             raw = _at(data, key)
             config_path = key if SetSourceRef.is_shorthand(raw) else key + ("config",)
             sources.append(_plugin("set_sources", item, key, where, spec_dir, system, registry, out, config_path))
-            continue
-        try:
-            BatchFunction([item], system.states, system.parameters, condition=True)
-        except ExpressionError as exc:
-            out.add(where(key), exc.problem, exc.text, True)
     return sources
 
 
@@ -428,28 +484,6 @@ def _at(data: Any, path: tuple) -> Any:
     return data
 
 
-def _check_slices(spec: Spec, grid: Grid, where, out: _Collector) -> None:
-    for i, sl in enumerate(spec.report.slices):
-        path = ("report", "slices", i)
-        for j, a in enumerate(sl.axes):
-            if a not in grid.names:
-                out.add(where(path + ("axes", j)), f"{a!r} is not a state")
-        if sl.axes[0] == sl.axes[1]:
-            out.add(where(path + ("axes",)), "the two axes must be different states")
-        for n, v in sl.at.items():
-            if n not in grid.names:
-                out.add(where(path + ("at", n)), f"{n!r} is not a state")
-            elif n in sl.axes:
-                out.add(where(path + ("at", n)), f"{n!r} is already an axis of this slice")
-            else:
-                ax = grid.axis(n)
-                if not ax.lo <= v <= ax.hi:
-                    out.add(where(path + ("at", n)), f"outside the grid's range [{ax.lo:g}, {ax.hi:g}]", v, True)
-
-
-def _plugin(kind, ref: PluginRef, path, where, spec_dir, system, registry: Registry, out: _Collector,
-            config_path: tuple | None = None):
-    config_path = path + ("config",) if config_path is None else config_path
     try:
         registration = registry.get(kind, ref.type)
     except UserError as exc:

@@ -12,6 +12,35 @@ from .errors import Issue, SpecError, UserError
 
 Path_ = tuple[str | int, ...]
 
+# YAML aliases share one node; expanding them can make a few lines of text into billions of values
+# (an "alias bomb"). A spec is small: bound the values after expansion, the aliases and the depth.
+MAX_VALUES = 200_000
+MAX_ALIASES = 1_000
+MAX_DEPTH = 64
+
+
+class _TooLarge(Exception):
+    pass
+
+
+@dataclass
+class _Budget:
+    values: int = 0
+    aliases: int = 0
+    seen: set[int] = field(default_factory=set)
+
+    def take(self, node: yaml.Node, depth: int) -> None:
+        self.values += 1
+        if id(node) in self.seen and isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+            self.aliases += 1
+        self.seen.add(id(node))
+        if self.aliases > MAX_ALIASES:
+            raise _TooLarge(f"too many YAML aliases (over {MAX_ALIASES:,} uses of &anchors)")
+        if self.values > MAX_VALUES:
+            raise _TooLarge(f"the spec is too large: over {MAX_VALUES:,} values once its YAML aliases are expanded")
+        if depth > MAX_DEPTH:
+            raise _TooLarge(f"the spec is nested too deeply (over {MAX_DEPTH} levels)")
+
 
 @dataclass
 class Located:
@@ -41,6 +70,8 @@ def dotted(path: Path_) -> str:
 def load_text(text: str, file: Path | None = None) -> Located:
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except RecursionError:
+        raise SpecError([Issue("", f"the spec is nested too deeply (over {MAX_DEPTH} levels)", file=file)]) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark else None
@@ -50,7 +81,10 @@ def load_text(text: str, file: Path | None = None) -> Located:
         raise SpecError([Issue("", f"YAML error: {exc}", file=file)]) from None
     located = Located(None, file)
     issues: list[Issue] = []
-    located.data = _convert(root, (), located, issues) if root is not None else None
+    try:
+        located.data = _convert(root, (), located, issues, _Budget()) if root is not None else None
+    except _TooLarge as exc:
+        raise SpecError([Issue("", str(exc), file=file)]) from None
     if issues:
         raise SpecError(issues)
     return located
@@ -67,7 +101,8 @@ def load_file(path: Path) -> Located:
     return load_text(text, path)
 
 
-def _convert(node: yaml.Node, path: Path_, located: Located, issues: list[Issue]) -> Any:
+def _convert(node: yaml.Node, path: Path_, located: Located, issues: list[Issue], budget: _Budget) -> Any:
+    budget.take(node, len(path))
     located.lines[path] = node.start_mark.line + 1
     if isinstance(node, yaml.MappingNode):
         out: dict[Any, Any] = {}
@@ -88,11 +123,11 @@ def _convert(node: yaml.Node, path: Path_, located: Located, issues: list[Issue]
                 issues.append(Issue(dotted(path + (key,)), "this key appears twice",
                                     file=located.file, line=key_node.start_mark.line + 1))
                 continue
-            out[key] = _convert(value_node, path + (key,), located, issues)
+            out[key] = _convert(value_node, path + (key,), located, issues, budget)
             located.lines[path + (key,)] = key_node.start_mark.line + 1
         return out
     if isinstance(node, yaml.SequenceNode):
-        return [_convert(item, path + (i,), located, issues) for i, item in enumerate(node.value)]
+        return [_convert(item, path + (i,), located, issues, budget) for i, item in enumerate(node.value)]
     loader = yaml.SafeLoader("")
     try:
         return loader.construct_object(node, deep=True)

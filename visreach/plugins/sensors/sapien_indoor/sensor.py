@@ -23,6 +23,7 @@ class IndoorSensor(Sensor):
     """
 
     name = "sapien-indoor"
+    renders = True
     Config = IndoorSensorConfig
 
     @classmethod

@@ -36,6 +36,7 @@ class RunwaySensor(Sensor):
     """
 
     name = "sapien-runway"
+    renders = True
     Config = RunwaySensorConfig
     version = f"{__version__}+scene{SCENE_VERSION}.sapien{_sapien_version()}"
 

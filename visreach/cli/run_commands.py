@@ -1,0 +1,92 @@
+"""Commands that do the long work: verify (sample, solve, report) and falsify (random rollouts)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+from ..core.errors import UserError
+from .options import (default_out, fail_interrupted, load, logger, out_option, pick_variant, quiet_option, reporter,
+                      run_overrides, set_option, spec_argument)
+
+
+@click.command()
+@spec_argument
+@out_option("runs/NAME")
+@set_option
+@click.option("--workers", type=click.IntRange(1, 256), help="Sampling worker processes (default: one per core).")
+@click.option("--variant", "variants", multiple=True, metavar="NAME", help="Solve only these variants (repeatable).")
+@quiet_option
+@click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="Where sampling runs: a process pool here, or a Ray cluster.")
+@click.option("--address", default=None, help="Ray cluster address (default: start a local Ray).")
+@click.option("--gpus-per-worker", type=click.FloatRange(0), default=0.0, help="GPUs each Ray worker asks for.")
+def verify(spec, out, overrides, workers, variants, quiet, executor, address, gpus_per_worker):
+    """Sample the closed-loop field, solve the reachability problem and write the results."""
+    from ..api import verify as run_verify
+    from ..core.lock import RunLock
+    from ..core.sampling import LocalExecutor, RayExecutor
+    from ..core.signals import sigterm_as_interrupt
+
+    loaded = load(spec, overrides)
+    unknown = [v for v in variants if v not in loaded.variants]
+    if unknown:
+        raise UserError(f"--variant: no variant named {', '.join(unknown)} (variants: {', '.join(loaded.variants)})")
+    out_dir = Path(out) if out else default_out(loaded)
+    started = time.perf_counter()
+    where = RayExecutor(workers, address, gpus_per_worker) if executor == "ray" else LocalExecutor(workers)
+    with RunLock(out_dir), sigterm_as_interrupt():
+        try:
+            run_verify(loaded, out_dir, workers, list(variants) or None, reporter(quiet), log=logger(quiet),
+                       executor=where)
+        except KeyboardInterrupt as exc:
+            fail_interrupted(out_dir, getattr(exc, "exit_code", 130))
+    click.echo(f"done in {time.perf_counter() - started:.1f} s: results in {out_dir}/ "
+               "(results.h5, summary.json, slices/)")
+
+
+@click.command()
+@spec_argument
+@click.option("--budget", type=click.IntRange(1, 10_000_000), required=True, help="Number of random rollouts.")
+@click.option("--variant", default=None, metavar="NAME", help="Which variant (default: nominal).")
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=0, show_default=True,
+              help="Seed of the random start states (a non-negative integer); the same seed gives the same rollouts.")
+@out_option("runs/NAME; falsify.json is written there")
+@click.option("--run", "run", type=click.Path(file_okay=False), metavar="DIR",
+              help="A verify run to compare with (default: --out when it holds results.h5).")
+@click.option("--dt", type=click.FloatRange(min=0, min_open=True), default=0.1, show_default=True,
+              help="Step in seconds: one camera frame per step, the control held in between.")
+@click.option("--no-report", is_flag=True, help="Do not rebuild the run's report.html with the comparison.")
+@quiet_option
+@set_option
+def falsify(spec, budget, variant, seed, out, run, dt, no_report, quiet, overrides):
+    """Random forward simulations with the real sensor and policy: the baseline to compare with."""
+    from ..analysis.falsify import check_run, falsify as run_falsify, write_falsify
+    from .options import renderer_note
+
+    log = logger(quiet)
+    loaded = load(spec, overrides)
+    out_dir = Path(out) if out else default_out(loaded)
+    run_dir = check_run(Path(run)) if run else (out_dir if (out_dir / "results.h5").exists() else None)
+    if run_dir is not None and not overrides:
+        loaded = load(spec, run_overrides(run_dir, overrides))  # the run's own grid
+    v = pick_variant(loaded, variant)
+    renderer_note(v, log)
+    result = run_falsify(loaded, v.name, budget, seed, dt, run=run_dir, reporter=reporter(quiet), log=log)
+    path = write_falsify(result, out_dir)
+    click.echo(f"falsify: written {path}")
+    for key, hit in result["modes_found"].items():
+        if hit["found"]:
+            click.echo(f"  {key}: found after {hit['found_after_rollouts']} rollouts ({hit['found_after_renders']} renders)")
+        else:
+            click.echo(f"  {key}: not found ({hit['rollouts_started_inside']} rollouts started inside, "
+                       f"{hit['cells']} cells)")
+    if run_dir is not None and not no_report and run_dir.resolve() == out_dir.resolve():
+        from ..report.write import write_report_from_run
+
+        write_report_from_run(loaded, out_dir, log=log)
+
+
+COMMANDS = (verify, falsify)

@@ -1,0 +1,132 @@
+"""The spec checks that need typed values: the set conditions (compiled, and evaluated on the grid),
+the analysis settings, the report's slices. The loader runs them after the envelope and the plugins'
+configs, and adds what they find to the same list, so that one run shows every problem.
+
+Each check takes `where` (a location inside the spec -> where to report it, the variant's own text
+or the main spec) and `out` (the loader's collector, with `add(path, message, value, has_value)`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .contracts import System
+from .errors import UserError
+from .expr import BatchFunction, ExpressionError
+from .grid import Grid
+from .sets import ProblemSets
+from .spec import Spec
+
+# validate evaluates the failure and goal sets on the solve grid up to this many nodes (about a
+# second); a larger grid is checked when verify builds it.
+SET_CHECK_NODES = 4_000_000
+SET_KEYS = ("failure", "goal", "obstacles")
+
+
+def provisional_system(raw: dict, spec_dir) -> System | None:
+    """The names a system declares, read from its raw text when it did not validate, or None."""
+    states = raw.get("states")
+    if not isinstance(states, dict) or not states or not all(isinstance(n, str) and n.isidentifier() for n in states):
+        return None
+    parameters = raw.get("parameters") if isinstance(raw.get("parameters"), dict) else {}
+    values = {}
+    for name, value in parameters.items():
+        try:
+            values[str(name)] = float(value) if math.isfinite(float(value)) else 0.0
+        except (TypeError, ValueError, OverflowError):
+            values[str(name)] = 0.0  # reported by the envelope; the name is still known
+    dynamics = raw.get("dynamics")
+    expressions = {str(k): str(v) for k, v in dynamics.items()} if isinstance(dynamics, dict) and "type" not in dynamics else {}
+    controls = raw.get("controls") if isinstance(raw.get("controls"), dict) else {}
+    return System(states=tuple(states), controls=tuple(map(str, controls)), parameters=values, dynamics=expressions,
+                  spec_dir=spec_dir, units={}, depends_on=tuple(states))
+
+
+def raw_sets(data: dict) -> dict[tuple, Any]:
+    """The set conditions as written, for a spec whose envelope did not validate."""
+    found: dict[tuple, Any] = {}
+    for name in SET_KEYS:
+        value = data.get(name)
+        if isinstance(value, str):
+            found[(name,)] = value
+        elif name == "obstacles" and isinstance(value, list):
+            found.update({(name, i): item for i, item in enumerate(value) if isinstance(item, str)})
+    return found
+
+
+def check_set_texts(sets: dict[tuple, Any], system: System, where, out) -> None:
+    """Compile each set condition (the strings; set sources are the loader's, through their plugin)."""
+    for key, text in sets.items():
+        if not isinstance(text, str):
+            continue
+        try:
+            BatchFunction([text], system.states, system.parameters, condition=True)
+        except ExpressionError as exc:
+            out.add(where(key), exc.problem, exc.text, True)
+
+
+def check_sets_on_grid(spec: Spec, sets: dict, system: System, grid: Grid, where, out) -> None:
+    """Evaluate the conditions on the grid: a failure or goal set that holds no node would give an
+    empty tube, and a level function that is NaN or infinite somewhere cannot be solved."""
+    if grid.size > SET_CHECK_NODES:
+        return
+    target = "goal" if spec.analysis.type == "brat" else "failure"
+    for key, text in sets.items():
+        if not isinstance(text, str):
+            continue
+        cache_key = (text, system.states, tuple(sorted(system.parameters.items())), grid.shape,
+                     tuple((a.lo, a.hi, a.periodic) for a in grid.axes))
+        if cache_key not in out.cache:
+            fn = BatchFunction([text], system.states, system.parameters, condition=True)
+            level = ProblemSets.on_grid(lambda x: fn(x)[:, 0], grid)
+            bad = ~np.isfinite(level)
+            example = None
+            if bad.any():
+                flat = int(np.argmax(bad.ravel()))
+                example = dict(zip(grid.names, grid.states(flat, flat + 1)[0].tolist()))
+            out.cache[cache_key] = (int(bad.sum()), example, bool((level <= 0).any()))
+        n_bad, example, holds = out.cache[cache_key]
+        if n_bad:
+            at = ", ".join(f"{n}={v:g}" for n, v in example.items())
+            out.add(where(key), f"the set {text!r} is NaN or infinite at {n_bad:,} node(s) of the grid, e.g. at {at} "
+                    "(check divisions, log and sqrt against the grid's ranges)")
+        elif key == (target,) and not holds:
+            out.add(where(key), f"the set {text!r} holds no node of the grid, so the tube would be empty; check "
+                    "the condition and the grid's ranges (system.states)")
+
+
+def check_analysis(spec: Spec, sample_grid: Grid, bytes_per_sample: int, where, out) -> None:
+    analysis = spec.analysis
+    for i, t in enumerate(analysis.output_times):
+        if not (math.isfinite(t) and 0 <= t <= analysis.horizon):
+            out.add(where(("analysis", "output_times", i)), f"must be a time in [0, horizon={analysis.horizon:g}]", t, True)
+    if analysis.sample_points:
+        try:
+            sample_grid.check_fits(bytes_per_sample)
+        except UserError:
+            need = sample_grid.nbytes(bytes_per_sample) / 2**30
+            out.add(where(("analysis", "sample_points")),
+                    f"the sample grid {' x '.join(map(str, sample_grid.shape))} ({sample_grid.size:,} states) needs "
+                    f"about {need:.1f} GiB, more than this machine has; use fewer sample points")
+
+
+def check_slices(spec: Spec, grid: Grid, where, out) -> None:
+    for i, sl in enumerate(spec.report.slices):
+        path = ("report", "slices", i)
+        for j, a in enumerate(sl.axes):
+            if a not in grid.names:
+                out.add(where(path + ("axes", j)), f"{a!r} is not a state")
+        if sl.axes[0] == sl.axes[1]:
+            out.add(where(path + ("axes",)), "the two axes must be different states")
+        for n, v in sl.at.items():
+            if n not in grid.names:
+                out.add(where(path + ("at", n)), f"{n!r} is not a state")
+            elif n in sl.axes:
+                out.add(where(path + ("at", n)), f"{n!r} is already an axis of this slice")
+            else:
+                ax = grid.axis(n)
+                if not ax.lo <= v <= ax.hi:
+                    out.add(where(path + ("at", n)), f"outside the grid's range [{ax.lo:g}, {ax.hi:g}]", v, True)
