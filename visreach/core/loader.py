@@ -484,6 +484,9 @@ def _at(data: Any, path: tuple) -> Any:
     return data
 
 
+def _plugin(kind, ref: PluginRef, path, where, spec_dir, system, registry: Registry, out: _Collector,
+            config_path: tuple | None = None):
+    config_path = path + ("config",) if config_path is None else config_path
     try:
         registration = registry.get(kind, ref.type)
     except UserError as exc:
