@@ -54,7 +54,10 @@ class CentroidPolicy(Policy):
     name = "centroid-policy"
     Config = PolicyConfig
     diagnostics = ("cte",)
-    state_estimates = {"cte": "px"}
+
+    @classmethod
+    def state_estimates(cls, config):
+        return {"cte": "px"}
 
     def encode(self, observations: np.ndarray) -> np.ndarray:
         gray = np.asarray(observations, np.float64).mean(axis=-1)
