@@ -19,6 +19,10 @@ class Problem:
     `field` is f(x, pi(x)) at every node, shape grid.shape + (ndim,), already on the solve grid.
     `target` is the level function of the failure set (brt/brs) or of the goal (brat): <= 0 inside.
     `obstacle` (brat only) is <= 0 inside the obstacles.
+    `choose` ("min" or "max") makes it an optimal-control problem: `field` then holds K candidate
+    fields, shape (K,) + grid.shape + (ndim,) (e.g. f(x, u) at the vertices of a box of controls,
+    which is exact for control-affine dynamics), and the Hamiltonian is min_k (max_k) grad V . f_k:
+    "min" asks whether some control reaches the target, "max" whether some control avoids it.
     """
 
     grid: Grid
@@ -28,6 +32,7 @@ class Problem:
     horizon: float
     obstacle: np.ndarray | None = None
     output_times: tuple[float, ...] = ()
+    choose: Literal["min", "max"] | None = None
 
 
 @dataclass(frozen=True)

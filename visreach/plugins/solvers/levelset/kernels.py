@@ -118,6 +118,70 @@ def _row(P, pb, ob, n, pstrides, C, u0, out, a, b, dt, code, restrict, rowmax, K
     rowmax[r] = m
 
 
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _sides(P, p, s, code, K):  # pragma: no cover
+    """(left, right) one-sided derivatives (times dx) at flat index p along the dimension of stride s."""
+    s2 = s + s
+    s3 = s2 + s
+    dm1 = P[p] - P[p - s]
+    d0 = P[p + s] - P[p]
+    if code == 1:
+        return dm1, d0
+    dm2 = P[p - s] - P[p - s2]
+    dp1 = P[p + s2] - P[p + s]
+    if code == 2:
+        return _eno2(dm2, dm1, d0, K), _eno2(dp1, d0, dm1, K)
+    if code == 3:
+        return _weno3(dm2, dm1, d0, K), _weno3(dp1, d0, dm1, K)
+    dm3 = P[p - s2] - P[p - s3]
+    dp2 = P[p + s3] - P[p + s2]
+    return _weno5(dm3, dm2, dm1, d0, dp1, K), _weno5(dp2, dp1, d0, dm1, dm2, K)
+
+
+@njit(parallel=True, fastmath=True, cache=True, nogil=True, error_model="numpy")
+def stage_choice(P, rowoff, pstrides, C, u0, out, a, b, dt, code, restrict, least, rowmax, K, nblocks):  # pragma: no cover
+    """One stage of an optimal-control problem: C is [choices, ndim, nodes], and each node takes the
+    smallest (least) or largest of the choices' upwind sums sum_d c_kd D_kd u. Both one-sided
+    derivatives are formed once per node and dimension and shared by the choices."""
+    nrows = rowoff.shape[0]
+    nk = C.shape[0]
+    n = C.shape[2] // nrows
+    for blk in prange(nblocks):
+        acc = np.empty((nk, n), dtype=P.dtype)
+        for r in range(blk * nrows // nblocks, (blk + 1) * nrows // nblocks):
+            _row_choice(P, rowoff[r], r * n, n, pstrides, C, u0, out, a, b, dt, code, restrict, least, rowmax, K,
+                        acc, r)
+
+
+@njit(fastmath=True, cache=True, nogil=True, error_model="numpy")
+def _row_choice(P, pb, ob, n, pstrides, C, u0, out, a, b, dt, code, restrict, least, rowmax, K, acc, r):  # pragma: no cover
+    ndim = pstrides.shape[0]
+    nk = C.shape[0]
+    zero = K[S.K_ZERO]
+    acc[:, :] = zero
+    pb = np.uint64(pb)
+    ob = np.uint64(ob)
+    for d in range(ndim):
+        s = np.uint64(pstrides[d])
+        for k in range(np.uint64(n)):
+            left, right = _sides(P, pb + k, s, code, K)
+            for j in range(nk):
+                c = C[j, d, ob + k]
+                acc[j, k] += c * (right if c > zero else left)
+    m = zero
+    for k in range(np.uint64(n)):
+        L = acc[0, k]
+        for j in range(1, nk):
+            L = min(L, acc[j, k]) if least else max(L, acc[j, k])
+        if restrict and L > zero:
+            L = zero
+        v = a * u0[pb + k] + b * (P[pb + k] + dt * L)
+        out[pb + k] = v
+        m = max(m, abs(v - u0[pb + k]))
+    rowmax[r] = m
+
+
 def set_threads(n: int | None) -> int:
     import numba
 

@@ -127,8 +127,14 @@ class LevelSetSolver(Solver):
         grid = problem.grid
         if problem.mode not in ("brt", "brs", "brat"):
             raise UserError(f"unknown solve mode {problem.mode!r}; expected brt, brs or brat")
-        if problem.field.shape != grid.shape + (grid.ndim,):
+        if problem.choose not in (None, "min", "max"):
+            raise UserError(f"unknown choice {problem.choose!r} over the candidate fields; expected min or max")
+        if problem.choose is None and problem.field.shape != grid.shape + (grid.ndim,):
             raise UserError(f"the field has shape {problem.field.shape}, expected {grid.shape + (grid.ndim,)}")
+        if problem.choose is not None and (problem.field.ndim != grid.ndim + 2 or problem.field.shape[0] < 1
+                                           or problem.field.shape[1:] != grid.shape + (grid.ndim,)):
+            raise UserError(f"the candidate fields have shape {problem.field.shape}, expected "
+                            f"(K,) + {grid.shape + (grid.ndim,)}")
         if problem.target.shape != grid.shape:
             raise UserError(f"the target has shape {problem.target.shape}, expected {grid.shape}")
         if problem.obstacle is not None and problem.obstacle.shape != grid.shape:
@@ -158,11 +164,15 @@ class LevelSetSolver(Solver):
         g = scheme.ghost
         mode = problem.mode
 
-        # c_d = f_d / dx_d, dimension first; the CFL bound is static because the field is.
-        C = np.empty((grid.ndim,) + shape, dtype=dtype)
+        # c_d = f_d / dx_d, dimension first; the CFL bound is static because the field is. With candidate
+        # fields (optimal control) C is [K, ndim, *shape] and the bound is the fastest candidate's.
+        fields = problem.field if problem.choose else problem.field[None]
+        C = np.empty((fields.shape[0], grid.ndim) + shape, dtype=dtype)
         for d, dx in enumerate(grid.spacing):
-            np.divide(problem.field[..., d], dx, out=C[d], casting="unsafe")
-        rate = float(np.abs(C).sum(axis=0, dtype=np.float64).max()) if C.size else 0.0
+            np.divide(fields[..., d], dx, out=C[:, d], casting="unsafe")
+        rate = float(np.abs(C).sum(axis=1, dtype=np.float64).max()) if C.size else 0.0
+        if not problem.choose:
+            C = C[0]
         dt_cfl = self.config.cfl / rate if rate > 0 else math.inf
 
         target = np.asarray(problem.target, dtype=dtype)
@@ -175,7 +185,7 @@ class LevelSetSolver(Solver):
 
         engine = _NumbaEngine if s["backend"] == "numba" else _TorchEngine
         eng = engine(shape, g, grid.periodic, C, dtype, scheme.code, stages, mode == "brt",
-                     s["device"], self.config.threads)
+                     s["device"], self.config.threads, problem.choose)
         del C
         eng.set_value(V)
         eng.set_post(target if mode == "brat" else None, neg_obstacle)
@@ -219,6 +229,7 @@ class LevelSetSolver(Solver):
             filled.append(t)
         info = {
             "solver": "levelset",
+            **({"choose": problem.choose, "choices": int(problem.field.shape[0])} if problem.choose else {}),
             "scheme": s["scheme"],
             "integrator": s["integrator"],
             "backend": s["backend"],
@@ -240,7 +251,7 @@ class LevelSetSolver(Solver):
 class _NumbaEngine:
     """Three padded arrays (the step's start u0 and two stage buffers), the field, nothing else full-size."""
 
-    def __init__(self, shape, g, periodic, C, dtype, code, stages, restrict, device, threads):
+    def __init__(self, shape, g, periodic, C, dtype, code, stages, restrict, device, threads, choose=None):
         from . import kernels
 
         self.k = kernels
@@ -257,7 +268,9 @@ class _NumbaEngine:
         else:
             self.rowoff = np.array([g], dtype=np.int64)
         self.pstrides = pstrides
-        self.C = np.ascontiguousarray(C.reshape(C.shape[0], -1))
+        self.choose = choose
+        lead = C.shape[:2] if choose else C.shape[:1]
+        self.C = np.ascontiguousarray(C.reshape(lead + (-1,)))
         self.K = constants(dtype)
         self.rowmax = np.zeros(self.rowoff.shape[0], dtype=dtype)
         self.nblocks = max(1, min(self.rowoff.shape[0], 8 * self.threads))
@@ -277,8 +290,13 @@ class _NumbaEngine:
             if i:
                 boundary.fill_ghosts(src, self.shape, self.g, self.periodic, np)
             dst = x if i % 2 == 0 else y
-            self.k.stage(src.reshape(-1), self.rowoff, self.pstrides, self.C, u0.reshape(-1), dst.reshape(-1),
-                         t(a), t(b), t(dt), self.code, self.restrict, self.rowmax, self.K, self.nblocks)
+            if self.choose:
+                self.k.stage_choice(src.reshape(-1), self.rowoff, self.pstrides, self.C, u0.reshape(-1),
+                                    dst.reshape(-1), t(a), t(b), t(dt), self.code, self.restrict,
+                                    self.choose == "min", self.rowmax, self.K, self.nblocks)
+            else:
+                self.k.stage(src.reshape(-1), self.rowoff, self.pstrides, self.C, u0.reshape(-1), dst.reshape(-1),
+                             t(a), t(b), t(dt), self.code, self.restrict, self.rowmax, self.K, self.nblocks)
             src = dst
         out = src[self.inner]
         change = None
@@ -300,7 +318,7 @@ class _NumbaEngine:
 
 
 class _TorchEngine:
-    def __init__(self, shape, g, periodic, C, dtype, code, stages, restrict, device, threads):
+    def __init__(self, shape, g, periodic, C, dtype, code, stages, restrict, device, threads, choose=None):
         import torch
 
         from . import torch_backend
@@ -312,7 +330,7 @@ class _TorchEngine:
         self.dev = torch.device(device)
         self.tdtype = getattr(torch, str(dtype))
         self.shape, self.g, self.periodic, self.code = shape, g, periodic, code
-        self.stages, self.restrict = stages, restrict
+        self.stages, self.restrict, self.choose = stages, restrict, choose
         self.C = torch.as_tensor(C, device=self.dev)
         self.P = torch.zeros(tuple(n + 2 * g for n in shape), dtype=self.tdtype, device=self.dev)
         self.V = None
@@ -334,7 +352,10 @@ class _TorchEngine:
             u0, u = self.V, self.V
             for a, b in self.stages:
                 boundary.pad_into(self.P, u, self.shape, self.g, self.periodic, torch)
-                L = self.tb.rhs(self.P, self.C, self.shape, self.g, self.code, torch)
+                if self.choose:
+                    L = self.tb.rhs_choice(self.P, self.C, self.shape, self.g, self.code, self.choose == "min", torch)
+                else:
+                    L = self.tb.rhs(self.P, self.C, self.shape, self.g, self.code, torch)
                 if self.restrict:
                     L.clamp_(max=0)
                 L.mul_(dt).add_(u)

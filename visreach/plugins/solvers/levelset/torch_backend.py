@@ -37,3 +37,17 @@ def rhs(P, C, shape, g, code, torch):
         acc += c * S.one_sided_v(code, w, torch)
         del diff, w
     return acc
+
+
+def rhs_choice(P, C, shape, g, code, least, torch):
+    """An optimal-control problem's L(u) = min_k (least) or max_k of sum_d c_kd D_kd u; C: [K, ndim, *shape]."""
+    acc = torch.zeros((C.shape[0],) + tuple(shape), dtype=P.dtype, device=P.device)
+    lo, hi = {1: (-1, 0), 2: (-2, 1), 3: (-2, 1), 5: (-3, 2)}[code]
+    for d in range(len(shape)):
+        diff = {m: _shifted(P, shape, g, d, m + 1) - _shifted(P, shape, g, d, m) for m in range(lo, hi + 1)}
+        right = S.one_sided_v(code, [diff.get(3 - k) for k in range(1, 6)], torch)
+        left = S.one_sided_v(code, [diff.get(k - 4) for k in range(1, 6)], torch)
+        c = C[:, d]
+        acc += c * torch.where(c > 0, right, left)
+        del diff
+    return acc.amin(dim=0) if least else acc.amax(dim=0)
