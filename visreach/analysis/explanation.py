@@ -92,8 +92,9 @@ def _identity(variant) -> dict:
     return {"spec": variant.spec.model_dump(mode="json"), "plugins": plugins}
 
 
-def cache_key(fs, mode, actual, reference, options: Options) -> str:
+def cache_key(fs, mode, actual, reference, options: Options, starts) -> str:
     blob = json.dumps({"v": [__version__, EXPLAIN_VERSION], "set": fs.key, "rep": mode.representative,
+                       "starts": starts,
                        "actual": _identity(actual), "reference": _identity(reference), "options": options.to_json()},
                       sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -115,22 +116,34 @@ def _outcome(ro, sets) -> dict:
 
 
 def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options(), log=print,
-                 loops=None) -> dict:
-    """The explanation of one mode of a failure set, from the store when the same one was made before."""
+                 loops=None, starts: list[dict] | None = None) -> dict:
+    """The explanation of one mode of a failure set, from the store when the same one was made before.
+    It starts from the first of `starts` (default: the representative) where the actual variant fails
+    and the reference succeeds."""
     actual, reference = datas[fs.actual].variant, datas[fs.reference].variant
     if actual is None or reference is None:
         raise UserError("explain needs the spec (the run folder alone does not say how to simulate)")
     tag = f"{fs.key.replace(':', '_')}_M{mode.id}"
-    key = cache_key(fs, mode, actual, reference, options)
+    key = cache_key(fs, mode, actual, reference, options, starts)
     folder.mkdir(parents=True, exist_ok=True)
     old = stored(folder, tag, key)
     if old is not None:
         log(f"explain: {fs.actual} M{mode.id}: reused {folder / (tag + '.json')}")
         old["reused"] = True
         return old
-    out = explain_state(actual, reference, mode.representative, estimate_map(datas[actual.name]), options, log,
-                        loops, label=f"{actual.name} M{mode.id}")
-    out.update({"set": fs.key, "mode": mode.id})
+    loops = {} if loops is None else loops
+    own = not loops
+    try:
+        start, tried, spent = confirming_start(actual, reference, starts or [dict(mode.representative)], loops,
+                                               options.dt)
+        out = explain_state(actual, reference, start, estimate_map(datas[actual.name]), options, log, loops,
+                            label=f"{actual.name} M{mode.id}")
+    finally:
+        if own:
+            for loop, _ in loops.values():
+                loop.close()
+    out.update({"set": fs.key, "mode": mode.id, "representative": dict(mode.representative), "start": start,
+                "starts_tried": tried, "renders": out["renders"] + spent})
     out.update({"key": key, "tag": tag})
     arrays = out.pop("_arrays")
     np.savez_compressed(folder / f"{tag}.npz", **arrays)
@@ -139,6 +152,23 @@ def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options
     tmp.replace(folder / f"{tag}.json")
     out["reused"] = False
     return out
+
+
+def confirming_start(actual, reference, starts: list[dict], loops: dict, dt: float) -> tuple[dict, int, int]:
+    """The first start state where `actual` fails and `reference` succeeds (all tried in one batched
+    rollout per variant when there are several), else the first one; how many were tried; renders."""
+    for v in (actual, reference):
+        if v.name not in loops:
+            loops[v.name] = open_loop(v)
+    if len(starts) == 1:
+        return starts[0], 1, 0
+    x0 = np.array([[s[n] for n in actual.system.states] for s in starts])
+    horizon = actual.spec.analysis.horizon
+    before = loops[actual.name][1].renders
+    fails = loops[actual.name][0].rollout(x0, horizon, dt, hold=True).failed
+    safe = ~loops[reference.name][0].rollout(x0, horizon, dt, hold=True).failed
+    hit = np.flatnonzero(fails & safe)
+    return starts[int(hit[0]) if len(hit) else 0], len(starts), loops[actual.name][1].renders - before
 
 
 def explain_state(actual, reference, state: dict, estimates: dict, options: Options = Options(), log=print,
@@ -169,7 +199,8 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
         budget = Budget(options.max_renders, options.max_seconds, [count_a])
     horizon = actual.spec.analysis.horizon
     steps = int(np.ceil(horizon / options.dt - 1e-9))
-    out = {"variant": actual.name, "reference": reference.name, "representative": dict(state), "options": options.to_json(), "evidence": [],
+    out = {"variant": actual.name, "reference": reference.name, "start": dict(state), "options": options.to_json(),
+           "evidence": [],
            "budget": {"renders": options.max_renders, "seconds": options.max_seconds}, "_arrays": {}}
 
     def finish(status: str, verdict: str | None, caused: bool = False) -> dict:
@@ -186,7 +217,7 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
     if not is_image(np.asarray(ro.observations[0])[0]):
         return finish("no images", None)
     if not ro.failed[0] or ro_ref.failed[0]:
-        out["evidence"].append(f"from the representative, {actual.name} {'fails' if ro.failed[0] else 'succeeds'} "
+        out["evidence"].append(f"from {_state_text(state)}, {actual.name} {'fails' if ro.failed[0] else 'succeeds'} "
                                f"and {reference.name} {'fails' if ro_ref.failed[0] else 'succeeds'}: not a confirmed "
                                "vision-induced failure, nothing to explain")
         return finish("not confirmed", None)
@@ -312,6 +343,10 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
     if ctl is not None:
         ev.append(f"a box of the same size elsewhere, {out['control']['box']}, does not (the rollout still fails)")
     return finish("explained", CAUSED.format(r=r), caused=True)
+
+
+def _state_text(state: dict) -> str:
+    return ", ".join(f"{k} = {v:.3g}" for k, v in state.items())
 
 
 def region_iou(explanation: dict, box: Rect) -> float:
