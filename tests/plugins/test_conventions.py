@@ -87,3 +87,17 @@ def test_validate_catches_bad_pose_columns_of_sapien_runway(override, place, wor
         load_spec(SPECS / "taxinet.yaml", [override])
     issues = {i.path: i.message for i in info.value.issues}
     assert place in issues and word in issues[place] and "sapien-runway" in issues[place]
+
+
+def test_torch_estimator_states_its_estimates_and_checks_them(tmp_path):
+    from visreach.plugins.policies.estimator import TorchEstimatorPolicy
+
+    cfg = TorchEstimatorPolicy.Config.model_validate(
+        {"model": "m.pt", "estimates": ["cte", "he"], "law": {"phi": "cte"}, "state_estimates": {"cte": "px"}})
+    assert TorchEstimatorPolicy.state_estimates(cfg) == {"cte": "px"}
+    for bad, place in (({"nope": "px"}, "policy.config.state_estimates"), ({"cte": "q"}, "policy.config.state_estimates.cte")):
+        override = [f"policy={{type: torch-estimator, config: {{model: models/none.pt, estimates: [cte, he], "
+                    f"law: {{phi: cte}}, state_estimates: {bad}}}}}".replace("'", "")]
+        with pytest.raises(SpecError) as info:
+            load_spec(SPECS / "taxinet.yaml", override)
+        assert place in {i.path for i in info.value.issues}, info.value.issues

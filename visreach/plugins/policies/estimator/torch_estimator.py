@@ -7,6 +7,7 @@ from __future__ import annotations
 from pydantic import Field
 
 from visreach.core.contracts import System
+from visreach.core.errors import UserError
 
 from .models import load_model, model_format, resolve_path
 from .policy import EstimatorConfig, EstimatorPolicy
@@ -29,6 +30,10 @@ class TorchEstimatorConfig(EstimatorConfig):
     law: dict[str, str | float] = Field(
         ..., description="one expression per control, over the estimates, the states and the parameters"
     )
+    state_estimates: dict[str, str] = Field(
+        default_factory=dict, description="which state each estimate estimates, e.g. {cte: px, he: theta}, "
+        "for the report's estimation-error maps; default none"
+    )
 
 
 class TorchEstimatorPolicy(EstimatorPolicy):
@@ -36,6 +41,19 @@ class TorchEstimatorPolicy(EstimatorPolicy):
 
     name = "torch-estimator"
     Config = TorchEstimatorConfig
+
+    @classmethod
+    def state_estimates(cls, config: TorchEstimatorConfig) -> dict[str, str]:
+        return dict(config.state_estimates)
+
+    @classmethod
+    def check(cls, config: TorchEstimatorConfig, system: System) -> None:
+        for estimate, state in config.state_estimates.items():
+            if estimate not in config.estimates:
+                raise UserError(f"state_estimates: {estimate!r} is not one of the estimates {list(config.estimates)}")
+            if state not in system.states:
+                raise UserError(f"state_estimates.{estimate}: {state!r} is not a state ({', '.join(system.states)})")
+        super().check(config, system)
 
     @classmethod
     def load_network(cls, config: TorchEstimatorConfig, system: System):
