@@ -252,50 +252,35 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
             raise UserError(f"--fill reference: the {reference.name} sensor gives {ref_images.shape[1:]}, "
                             f"not images like {actual.name}'s {images.shape[1:]}; use --fill background or blur")
     chosen = pick_frames(departure, options.frames)
-    # three patch sizes: a large patch removes what a small one cannot (a block-wise max in the
-    # preprocessing, an object larger than the patch); the box is then fitted to what matters
-    cand = [b for k in (1, 2, 4) if patch * k <= min(h, w) for b in boxes(h, w, patch * k, stride * k)]
-    maps = [occlusion_map(images[k], xs[k], u_ref[k], error, filler, cand,
-                          None if ref_images is None else ref_images[k], step=k) for k in chosen]
-    summed = np.sum([m.map for m in maps], axis=0)
-    sel = images[chosen]
-    frames = Frames(sel, xs[chosen], u_ref[chosen],
-                    ref_images[chosen] if ref_images is not None else filler.prepare(sel))
-    total = np.sum([m.reductions for m in maps], axis=0)
-    base_total = float(sum(m.base_error for m in maps))
-    region = None
-    evals = len(cand) * len(chosen)
-    if total.max() > options.min_share * base_total:
-        region, _, more = fit_region(cand[int(np.argmax(total))], frames, error, filler, stride,
-                                     tol=0.02 * float(total.max()))
-        evals += more
-    out["frames"] = []
-    parts = error.parts(sel, xs[chosen])
-    for i, m in enumerate(maps):
-        out["frames"].append({"step": m.step, "time_s": float(ro.times[m.step]),
-                              "state": {n: float(x) for n, x in zip(actual.system.states, xs[m.step])},
-                              "departure": float(departure[m.step]), "error": m.base_error,
-                              "estimate_errors": {d: float(p[i]) for d, p in parts.items()},
-                              "best_box": rect_json(m.best_box), "best_reduction": m.best_reduction})
-    out["_arrays"] = {"images": sel, "maps": np.stack([m.map for m in maps]), "summed": summed,
-                      "steps": np.array(chosen), "error_trace": trace}
+    found = _attribute(images, xs, u_ref, chosen, error, filler, ref_images, patch, stride, options)
+    frames, region, maps = found.frames, found.region, found.maps
+    parts = error.parts(frames.images, frames.states)
+    out["frames"] = [{"step": m.step, "time_s": float(ro.times[m.step]),
+                      "state": {n: float(x) for n, x in zip(actual.system.states, xs[m.step])},
+                      "departure": float(departure[m.step]), "error": m.base_error,
+                      "estimate_errors": {d: float(p[i]) for d, p in parts.items()},
+                      "best_box": rect_json(m.best_box), "best_reduction": m.best_reduction}
+                     for i, m in enumerate(maps)]
+    out["_arrays"] = {"images": frames.images, "maps": np.stack([m.map for m in maps]),
+                      "summed": np.sum([m.map for m in maps], axis=0), "steps": np.array(chosen), "error_trace": trace}
     out["region"] = rect_json(region) if region is not None else None
-    out["policy_evaluations"] = evals
+    out["policy_evaluations"] = found.evaluations
     log(f"explain: {label}: occlusion maps of {len(maps)} frames ({patch}-pixel patch, "
-        f"stride {stride}, {evals} policy evaluations in batches); top region {out['region']}")
+        f"stride {stride}, {found.evaluations} policy evaluations in batches); top region {out['region']}")
     if region is None:
-        out["evidence"].append(f"occluding no {patch}-pixel patch cuts the policy's {error.kind} at the "
-                               f"{len(chosen)} frames where it departs most from {reference.name} by more than "
-                               f"{options.min_share:.0%} (best: {float(total.max()):.3g} of {base_total:.3g})")
+        out["evidence"].append(f"occluding no patch cuts the policy's {error.kind} at the {len(chosen)} frames "
+                               f"where it departs most from {reference.name} by more than {options.min_share:.0%} "
+                               f"(best: {found.best_cut:.3g} of {found.base:.3g})")
         return finish("explained", NO_REGION)
 
     def masked_error(weight: float) -> float:
         return float(np.mean(frames.errors(error, region, filler, weight)))
 
-    base_err = float(np.mean([m.base_error for m in maps]))
+    base_err = found.base / len(maps)
     out["region_error"] = {"original": base_err, "masked": masked_error(1.0)}
 
     def run(box: Rect, weight: float) -> dict | None:
+        """A rollout from x0 with `box` painted in every frame; None when the budget cannot pay for it."""
         if not budget.allows(steps * (2 if ref_sensor is not None else 1)):
             return None
         count_a.modify = RegionFill(box, filler, weight, ref_sensor)
@@ -306,8 +291,8 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
         res = _outcome(r, loop_a.sets)
         seen = np.stack([np.asarray(o)[0] for o in r.observations])
         xs_r = r.states[:len(seen), 0]
-        res["mean_error"] = float(np.mean(error(seen, xs_r, loop_r.control(xs_r) if not error.estimates
-                                                else np.zeros((len(seen), 1)))))
+        refs = loop_r.control(xs_r) if not error.estimates else np.zeros((len(seen), 1))
+        res["mean_error"] = float(np.mean(error(seen, xs_r, refs)))
         return res
 
     cf = run(region, 1.0)
@@ -319,30 +304,67 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
     ctl = run(box, 1.0) if box is not None else None
     out["control"] = None if ctl is None else dict(ctl, box=rect_json(box))
     sweep = sorted({0.0, 1.0, *options.weights, *np.linspace(0, 1, 11).round(2).tolist()})
-    out["blend"] = {"weights": sweep, "frame_error": [masked_error(wt) for wt in sweep], "rollouts": []}
+    rolls = []
     for wt in options.weights:
         res = run(region, wt)
         if res is None:
             out["evidence"].append(f"blend rollouts from weight {wt:g} on skipped: the budget ran out")
             break
-        out["blend"]["rollouts"].append(dict(res, weight=wt))
-    out["blend"]["rollouts"] = ([dict(out["rollout"], weight=0.0, mean_error=float(np.mean(trace)))]
-                                + out["blend"]["rollouts"] + [dict(cf, weight=1.0)])
-    r = out["region"]
-    ev = out["evidence"]
-    ev.append(f"occluding pixels {r} at the {len(chosen)} frames where the policy departs most from "
-              f"{reference.name} cuts its {error.kind} from {base_err:.3g} to {out['region_error']['masked']:.3g}")
+        rolls.append(dict(res, weight=wt))
+    out["blend"] = {"weights": sweep, "frame_error": [masked_error(wt) for wt in sweep],
+                    "rollouts": [dict(out["rollout"], weight=0.0, mean_error=float(np.mean(trace)))] + rolls
+                    + [dict(cf, weight=1.0)]}
+    out["evidence"].append(f"occluding pixels {out['region']} at the {len(chosen)} frames where the policy departs "
+                           f"most from {reference.name} cuts its {error.kind} from {base_err:.3g} to "
+                           f"{out['region_error']['masked']:.3g}")
+    verdict, caused = _verdict(out["evidence"], out["region"], cf, out["control"])
+    return finish("explained", verdict, caused)
+
+
+@dataclass(frozen=True)
+class Found:
+    frames: Frames
+    maps: list
+    region: Rect | None
+    base: float  # the policy's error summed over the frames
+    best_cut: float  # the largest cut of one patch, summed over the frames
+    evaluations: int
+
+
+def _attribute(images, xs, u_ref, chosen, error, filler, ref_images, patch, stride, options) -> Found:
+    """Occlusion maps of the chosen frames and the region fitted around their most sensitive patch."""
+    h, w = images.shape[1:3]
+    # three patch sizes: a large patch removes what a small one cannot (a block-wise maximum in the
+    # preprocessing, an object larger than the patch); the box is then fitted to what matters
+    cand = [b for k in (1, 2, 4) if patch * k <= min(h, w) for b in boxes(h, w, patch * k, stride * k)]
+    maps = [occlusion_map(images[k], xs[k], u_ref[k], error, filler, cand,
+                          None if ref_images is None else ref_images[k], step=k) for k in chosen]
+    sel = images[chosen]
+    frames = Frames(sel, xs[chosen], u_ref[chosen],
+                    ref_images[chosen] if ref_images is not None else filler.prepare(sel))
+    total = np.sum([m.reductions for m in maps], axis=0)
+    base = float(sum(m.base_error for m in maps))
+    evals = len(cand) * len(chosen)
+    region = None
+    if total.max() > options.min_share * base:
+        region, _, more = fit_region(cand[int(np.argmax(total))], frames, error, filler, stride,
+                                     tol=0.02 * float(total.max()))
+        evals += more
+    return Found(frames, maps, region, base, float(total.max()), evals)
+
+
+def _verdict(evidence: list, region, cf: dict, ctl: dict | None) -> tuple[str, bool]:
     if cf["failed"]:
-        ev.append(f"masked in every frame, the rollout still fails (t = {cf['failure_time_s']:.2f} s)")
-        return finish("explained", NO_REGION)
-    ev.append("masked in every frame, the rollout succeeds")
+        evidence.append(f"masked in every frame, the rollout still fails (t = {cf['failure_time_s']:.2f} s)")
+        return NO_REGION, False
+    evidence.append("masked in every frame, the rollout succeeds")
     if ctl is not None and not ctl["failed"]:
-        ev.append(f"but a box of the same size elsewhere, {out['control']['box']}, also removes the failure: "
-                  "the failure is fragile, not caused by this region")
-        return finish("explained", NO_REGION)
+        evidence.append(f"but a box of the same size elsewhere, {ctl['box']}, also removes the failure: the failure "
+                        "is fragile, not caused by this region")
+        return NO_REGION, False
     if ctl is not None:
-        ev.append(f"a box of the same size elsewhere, {out['control']['box']}, does not (the rollout still fails)")
-    return finish("explained", CAUSED.format(r=r), caused=True)
+        evidence.append(f"a box of the same size elsewhere, {ctl['box']}, does not (the rollout still fails)")
+    return CAUSED.format(r=region), True
 
 
 def _state_text(state: dict) -> str:
