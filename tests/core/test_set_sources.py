@@ -118,6 +118,11 @@ class Discs(SetSource):
         super().__init__(config, system)
         self.discs = np.loadtxt(config.file, ndmin=2)
 
+    closed = 0  # how many instances were closed (the engine must release what it created)
+
+    def close(self):
+        type(self).closed += 1
+
     def level(self, states):
         d = np.linalg.norm(states[:, None, :2] - self.discs[None, :, :2], axis=2) - self.discs[None, :, 2]
         return d.min(axis=1)
@@ -135,7 +140,9 @@ def with_discs(monkeypatch):
 def test_a_third_party_map_format_supplies_obstacles_the_same_way(tmp_path, with_discs):
     (tmp_path / "map.txt").write_text("8 6 1.0\n14 12 0.5\n")
     variant = load(tmp_path, "{type: discs, config: {file: map.txt}}", registry=with_discs).base
+    before = Discs.closed
     _, obstacle = level_functions(variant, variant.grid)
+    assert Discs.closed == before + 1
     x, y = np.meshgrid(*[a.nodes for a in variant.grid.axes], indexing="ij")
     expected = np.minimum(np.hypot(x - 8, y - 6) - 1.0, np.hypot(x - 14, y - 12) - 0.5)
     np.testing.assert_allclose(obstacle, expected, atol=1e-12)

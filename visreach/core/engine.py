@@ -76,9 +76,9 @@ def sample_field(variant: Variant, out: Path, executor: "Executor | int | None",
 
 
 def level_functions(variant: Variant, grid: Grid) -> tuple[np.ndarray, np.ndarray | None]:
-    sets = ProblemSets.of(variant)
-    target = ProblemSets.on_grid(sets.target, grid)
-    return target, ProblemSets.on_grid(sets.obstacle, grid) if sets.obstacle else None
+    with ProblemSets.of(variant) as sets:
+        target = ProblemSets.on_grid(sets.target, grid)
+        return target, ProblemSets.on_grid(sets.obstacle, grid) if sets.obstacle else None
 
 
 def solve_variant(variant: Variant, sampled: dict, reporter: Reporter) -> tuple[Solution, np.ndarray, np.ndarray | None]:

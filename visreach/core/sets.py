@@ -35,16 +35,19 @@ def obstacle_items(obstacles) -> list:
 
 
 class ProblemSets:
-    """target(x): the failure set (brt/brs) or the goal (brat); obstacle(x): brat's obstacles or None."""
+    """target(x): the failure set (brt/brs) or the goal (brat); obstacle(x): brat's obstacles or None.
+
+    Holds the variant's set-source plugins while it lives; `close()` (or `with`) releases them."""
 
     def __init__(self, variant):
         spec, system = variant.spec, variant.system
         states, parameters = system.states, system.parameters
+        self.sources = [choice.create(system) for choice in variant.set_sources]
         if spec.analysis.type == "brat":
             self.target = condition_level([spec.goal], states, parameters)
-            sources = iter(variant.set_sources)
+            sources = iter(self.sources)
             levels = [condition_level([o], states, parameters) if isinstance(o, str)
-                      else next(sources).create(system).level for o in obstacle_items(spec.obstacles)]
+                      else next(sources).level for o in obstacle_items(spec.obstacles)]
             self.obstacle = union(levels)
         else:
             self.target = condition_level([spec.failure], states, parameters)
@@ -53,6 +56,17 @@ class ProblemSets:
     @classmethod
     def of(cls, variant) -> "ProblemSets":
         return cls(variant)
+
+    def close(self) -> None:
+        for source in self.sources:
+            source.close()
+        self.sources = []
+
+    def __enter__(self) -> "ProblemSets":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     @staticmethod
     def on_grid(level: Level, grid: Grid) -> np.ndarray:

@@ -97,5 +97,5 @@ class ClosedLoop:
         return Rollout(np.array(times), np.stack(xs), np.stack(us), failed, t_fail, kept)
 
     def close(self) -> None:
-        for p in (self.sensor, self.policy, self.dynamics):
+        for p in (self.sensor, self.policy, self.dynamics, self.sets):
             p.close()
