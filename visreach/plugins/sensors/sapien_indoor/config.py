@@ -8,15 +8,12 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from ..sapien_common import PoseColumns
+from ..sapien_common.config import Strict as _Strict
 
 from visreach.core.contracts import SpecPath
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
 
 
 class PoseNames(PoseColumns):

@@ -15,78 +15,21 @@ the obstacle set; only their frames and sills are visible). Everything is fixed 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import sapien
 
 from visreach.worlds.layout import Box, Layout
-from visreach.plugins.sensors.sapien_runway.geometry import quat_yaw_pitch
 
+from ..sapien_common.geometry import quat_yaw_pitch
+from ..sapien_common.meshes import box_mesh, camera, picture, quad, texture
 from . import textures
 from .config import IndoorSensorConfig
-
-SHADER = str(Path(sapien.__file__).parent / "vulkan_shader" / "minimal")  # forward shading, fast on lavapipe
-
-# unit-cube faces: outward normal, and the four corners counter-clockwise seen from outside (the
-# renderer culls faces wound the other way: a wrongly wound face is invisible from outside)
-_FACES = (
-    ((0, 0, 1), ((-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1))),
-    ((0, 0, -1), ((-1, -1, -1), (-1, 1, -1), (1, 1, -1), (1, -1, -1))),
-    ((1, 0, 0), ((1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1))),
-    ((-1, 0, 0), ((-1, -1, -1), (-1, -1, 1), (-1, 1, 1), (-1, 1, -1))),
-    ((0, 1, 0), ((-1, 1, -1), (-1, 1, 1), (1, 1, 1), (1, 1, -1))),
-    ((0, -1, 0), ((-1, -1, -1), (1, -1, -1), (1, -1, 1), (-1, -1, 1))),
-)
-
-
-def _texture(rgba: np.ndarray) -> sapien.render.RenderTexture2D:
-    levels = int(math.log2(rgba.shape[0])) + 1
-    return sapien.render.RenderTexture2D(
-        rgba, "R8G8B8A8Unorm", mipmap_levels=levels, filter_mode="linear", address_mode="repeat", srgb=False
-    )
-
-
-def box_mesh(boxes: list[Box], material, tile: float) -> sapien.render.RenderShapeTriangleMesh:
-    """One mesh (one draw call) for many boxes sharing a material; texture coordinates in units of
-    `tile` metres along each face."""
-    verts, normals, uvs, tris = [], [], [], []
-    for b in boxes:
-        c, s = math.cos(b.yaw), math.sin(b.yaw)
-        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        half = np.asarray(b.half, dtype=float)
-        center = np.asarray(b.center, dtype=float)
-        for n, corners in _FACES:
-            base = len(verts)
-            n = np.asarray(n, dtype=float)
-            axes = [i for i in range(3) if n[i] == 0]
-            for corner in corners:
-                local = np.asarray(corner, dtype=float) * half
-                verts.append(rot @ local + center)
-                normals.append(rot @ n)
-                uvs.append([local[axes[0]] / tile, local[axes[1]] / tile])
-            tris += [(base, base + 1, base + 2), (base, base + 2, base + 3)]
-    return sapien.render.RenderShapeTriangleMesh(
-        np.asarray(verts, dtype=np.float32), np.asarray(tris, dtype=np.uint32),
-        np.asarray(normals, dtype=np.float32), np.asarray(uvs, dtype=np.float32), material,
-    )
-
-
-def _quad(x0, y0, x1, y1, z, tile, material) -> sapien.render.RenderShapeTriangleMesh:
-    v = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], dtype=np.float32)
-    tri = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
-    n = np.tile(np.array([[0, 0, 1]], dtype=np.float32), (4, 1))
-    uv = (v[:, :2] / tile).astype(np.float32)
-    return sapien.render.RenderShapeTriangleMesh(v, tri, n, uv, material)
 
 
 def camera_local_pose(cam) -> tuple[list[float], list[float]]:
     q = quat_yaw_pitch(0.0, math.radians(cam.tilt_deg))
     return [float(cam.forward_offset), 0.0, float(cam.mount_height)], [float(c) for c in q]
-
-
-def focal_length(cam) -> float:
-    return (cam.width / 2) / math.tan(math.radians(cam.fov_deg) / 2)
 
 
 class IndoorScene:
@@ -114,7 +57,7 @@ class IndoorScene:
         else:
             m = sapien.render.RenderMaterial(base_color=[1.0, 1.0, 1.0, 1.0], roughness=spec.roughness,
                                              metallic=spec.metallic)
-            m.base_color_texture = _texture(textures.pattern(spec.pattern, color, spec.seed))
+            m.base_color_texture = texture(textures.pattern(spec.pattern, color, spec.seed))
         self._materials[name] = m
         self._tiles[name] = spec.scale
         return m
@@ -124,14 +67,14 @@ class IndoorScene:
         for i, f in enumerate(self.layout.spec.floors):
             mat = self._material(f.material)
             x0, y0, x1, y1 = f.rect
-            body.attach(_quad(x0, y0, x1, y1, 0.0005 * i, self._tiles[f.material], mat))
+            body.attach(quad(x0, x1, y0, y1, 0.0005 * i, self._tiles[f.material], mat))
         by_material: dict[str, list[Box]] = {}
         for b in self.layout.parts:
             if b.visible:
                 by_material.setdefault(b.material, []).append(b)
         for name, boxes in by_material.items():
             mat = self._material(name)
-            body.attach(box_mesh(boxes, mat, self._tiles[name]))
+            body.attach(box_mesh([(b.center, b.half, b.yaw) for b in boxes], mat, tile=self._tiles[name]))
         entity = sapien.Entity()
         entity.name = "office"
         entity.add_component(body)
@@ -163,11 +106,7 @@ class IndoorScene:
         cam = self.config.camera
         self.robot = sapien.Entity()
         self.robot.name = "robot"
-        self.camera = sapien.render.RenderCameraComponent(cam.width, cam.height, SHADER)
-        f = focal_length(cam)
-        self.camera.set_perspective_parameters(cam.near, cam.far, f, f, cam.width / 2, cam.height / 2, 0.0)
-        pos, q = camera_local_pose(cam)
-        self.camera.local_pose = sapien.Pose(pos, q)
+        self.camera = camera(cam, *camera_local_pose(cam))
         self.robot.add_component(self.camera)
         self.scene.add_entity(self.robot)
 
@@ -182,9 +121,7 @@ class IndoorScene:
         bg = self.background
         for i in range(len(x)):
             self._shoot(x[i], y[i], theta[i])
-            rgba = self.camera.get_picture("Color")
-            rgb = rgba[..., :3] + bg * (1.0 - rgba[..., 3:4])
-            out[i] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+            out[i] = picture(self.camera, bg)
         return out
 
     def points(self, x: float, y: float, theta: float) -> tuple[np.ndarray, np.ndarray]:

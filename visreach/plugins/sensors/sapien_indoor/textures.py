@@ -4,13 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from visreach.plugins.sensors.sapien_runway.textures import fractal_noise
-
-
-def _rgba(rgb: np.ndarray) -> np.ndarray:
-    rgb = np.clip(rgb, 0.0, 1.0)
-    a = np.ones(rgb.shape[:2] + (1,))
-    return np.round(np.concatenate([rgb, a], axis=2) * 255).astype(np.uint8)
+from ..sapien_common.textures import fractal_noise, rgba
 
 
 def pattern(kind: str, color, seed: int, size: int = 128) -> np.ndarray:
@@ -36,4 +30,4 @@ def pattern(kind: str, color, seed: int, size: int = 128) -> np.ndarray:
         shade = np.where(g, 0.6, 1.0 + 0.08 * (n - 0.5))
     else:
         shade = np.ones((size, size))
-    return _rgba(shade[..., None] * color[None, None, :])
+    return rgba(shade[..., None] * color[None, None, :])

@@ -13,14 +13,11 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from ..sapien_common import PoseColumns
+from ..sapien_common.config import Strict as _Strict
 from .furniture import AIRPORT_MARKINGS
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
 
 
 class PoseNames(PoseColumns):

@@ -20,17 +20,8 @@ import math
 
 import numpy as np
 
+from ..sapien_common.geometry import focal_length, quat_yaw_pitch
 from .config import CameraConfig
-
-
-def quat_yaw_pitch(yaw, pitch_down: float) -> np.ndarray:
-    """Quaternions [..., 4] (w, x, y, z): yaw about Z (rad, counter-clockwise seen from above), then
-    pitch about the rotated Y axis (positive `pitch_down` tilts the +X view axis downwards)."""
-    yaw = np.asarray(yaw, dtype=np.float64)
-    cz, sz = np.cos(yaw / 2), np.sin(yaw / 2)
-    cy, sy = math.cos(pitch_down / 2), math.sin(pitch_down / 2)
-    # Hamilton product (cz, 0, 0, sz) * (cy, 0, sy, 0)
-    return np.stack([cz * cy, -sz * sy, cz * sy, sz * cy], axis=-1)
 
 
 def _rot_yaw_pitch(yaw, pitch_down: float) -> np.ndarray:
@@ -61,10 +52,6 @@ def camera_mount(cam: CameraConfig) -> tuple[np.ndarray, np.ndarray]:
     """Camera position (3,) and quaternion (4,) in the aircraft frame."""
     pos = np.array([cam.forward_offset, -cam.lateral_offset, cam.mount_height])
     return pos, quat_yaw_pitch(-math.radians(cam.yaw_deg), -math.radians(cam.pitch_deg))
-
-
-def focal_length(cam: CameraConfig) -> float:
-    return (cam.width / 2) / math.tan(math.radians(cam.fov_deg) / 2)
 
 
 def project(cam: CameraConfig, px, py, heading_rad, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

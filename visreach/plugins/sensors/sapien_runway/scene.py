@@ -21,17 +21,19 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 import sapien
 
+from ..sapien_common.meshes import FACES as _FACES
+from ..sapien_common.meshes import box_mesh as _boxes
+from ..sapien_common.meshes import camera, picture
+from ..sapien_common.meshes import quad as _quad
+from ..sapien_common.meshes import texture as _texture
 from . import geometry, textures
 from .config import KIND_COLORS, PAINT_KINDS, RunwaySensorConfig
 from .lighting import Lighting, lighting_for
 
-SHADER_NAME = "minimal"
-SHADER = str(Path(sapien.__file__).parent / "vulkan_shader" / SHADER_NAME)
 GRASS_EXTENT = 4000.0  # metres of grass around the runway in every direction
 ASPHALT_TILE = 4.0  # metres covered by one asphalt texture tile
 GRASS_TILE = 8.0
@@ -47,58 +49,9 @@ LAYER_TOP = {
 TAXI_LIGHT_POSE = (3.0, 0.0, 1.6)  # on the aircraft: ahead, left, up (m)
 
 
-def _texture(rgba: np.ndarray) -> sapien.render.RenderTexture2D:
-    levels = int(math.log2(rgba.shape[0])) + 1
-    return sapien.render.RenderTexture2D(
-        rgba, "R8G8B8A8Unorm", mipmap_levels=levels, filter_mode="linear", address_mode="repeat", srgb=False
-    )
-
-
-def _quad(x0, x1, y0, y1, z, tile, material) -> sapien.render.RenderShapeTriangleMesh:
-    """An upward-facing rectangle with texture coordinates in units of `tile` metres."""
-    v = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], dtype=np.float32)
-    tri = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
-    n = np.tile(np.array([[0, 0, 1]], dtype=np.float32), (4, 1))
-    uv = (v[:, :2] / tile).astype(np.float32)
-    return sapien.render.RenderShapeTriangleMesh(v, tri, n, uv, material)
-
-
 def _material(rgb, emission=(0.0, 0.0, 0.0), roughness=0.9) -> sapien.render.RenderMaterial:
     return sapien.render.RenderMaterial(
         base_color=[*map(float, rgb), 1.0], emission=[*map(float, emission), 1.0], roughness=roughness
-    )
-
-
-# unit-cube faces: outward normal, and the four corners counter-clockwise seen from outside
-_FACES = {
-    "top": ((0, 0, 1), ((-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1))),
-    "bottom": ((0, 0, -1), ((-1, -1, -1), (-1, 1, -1), (1, 1, -1), (1, -1, -1))),
-    "front": ((1, 0, 0), ((1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1))),
-    "back": ((-1, 0, 0), ((-1, -1, -1), (-1, -1, 1), (-1, 1, 1), (-1, 1, -1))),
-    "left": ((0, 1, 0), ((-1, 1, -1), (-1, 1, 1), (1, 1, 1), (1, 1, -1))),
-    "right": ((0, -1, 0), ((-1, -1, -1), (1, -1, -1), (1, -1, 1), (-1, -1, 1))),
-}
-
-
-def _boxes(boxes, material, faces=tuple(_FACES)) -> sapien.render.RenderShapeTriangleMesh:
-    """One mesh (one draw call) for many boxes [(center, half_size, yaw)] sharing a material."""
-    normals = np.array([_FACES[f][0] for f in faces], dtype=np.float64)  # [F, 3]
-    corners = np.array([_FACES[f][1] for f in faces], dtype=np.float64)  # [F, 4, 3]
-    center = np.array([b[0] for b in boxes], dtype=np.float64)  # [N, 3]
-    half = np.array([b[1] for b in boxes], dtype=np.float64)
-    yaw = np.array([b[2] for b in boxes], dtype=np.float64)
-    c, s = np.cos(yaw), np.sin(yaw)
-    rot = np.zeros((len(boxes), 3, 3))
-    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
-    local = corners[None] * half[:, None, None, :]  # [N, F, 4, 3]
-    v = np.einsum("nij,nfkj->nfki", rot, local) + center[:, None, None, :]
-    n = np.broadcast_to(np.einsum("nij,fj->nfi", rot, normals)[:, :, None, :], v.shape)
-    quad = np.array([[0, 1, 2], [0, 2, 3]])
-    base = 4 * np.arange(len(boxes) * len(faces))
-    tris = (base[:, None, None] + quad[None]).reshape(-1, 3)
-    v = v.reshape(-1, 3).astype(np.float32)
-    return sapien.render.RenderShapeTriangleMesh(
-        v, tris.astype(np.uint32), n.reshape(-1, 3).astype(np.float32), np.zeros((len(v), 2), np.float32), material
     )
 
 
@@ -231,11 +184,7 @@ class RunwayScene:
         cam = self.config.camera
         self.aircraft = sapien.Entity()
         self.aircraft.name = "aircraft"
-        self.camera = sapien.render.RenderCameraComponent(cam.width, cam.height, SHADER)
-        f = geometry.focal_length(cam)
-        self.camera.set_perspective_parameters(cam.near, cam.far, f, f, cam.width / 2, cam.height / 2, 0.0)
-        pos, q = geometry.camera_mount(cam)
-        self.camera.local_pose = sapien.Pose([float(c) for c in pos], [float(c) for c in q])
+        self.camera = camera(cam, *geometry.camera_mount(cam))
         self.aircraft.add_component(self.camera)
         if self.config.taxi_light and max(self.lighting.taxi_light) > 0:
             spot = sapien.render.RenderSpotLightComponent()
@@ -267,10 +216,7 @@ class RunwayScene:
             self.aircraft.set_pose(sapien.Pose(pos[i].tolist(), quat[i].tolist()))
             self.scene.update_render()
             self.camera.take_picture()
-            rgba = self.camera.get_picture("Color")
-            # the renderer already blended its colour onto a black background by alpha
-            rgb = rgba[..., :3] + sky * (1.0 - rgba[..., 3:4])
-            out[i] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+            out[i] = picture(self.camera, sky)
         return out
 
     def close(self):

@@ -1,5 +1,5 @@
-"""What the SAPIEN sensors share: telling a missing Vulkan device from other failures, and the
-pose-column names model."""
+"""The pose columns of the SAPIEN sensors: which `depends_on` states carry (x, y, heading), and
+the checked pose of a batch."""
 
 from __future__ import annotations
 
@@ -7,33 +7,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, model_validator
 
 from visreach.core.errors import UserError
-
-VULKAN_HELP = (
-    "the {sensor} sensor needs a Vulkan device to render with SAPIEN, and none was found ({why}). "
-    "On a machine without a GPU, install Mesa's lavapipe CPU driver, version 23 or newer: on Debian 12, "
-    "`apt-get install -t bookworm-backports mesa-vulkan-drivers` (enable bookworm-backports first; "
-    "Debian 12's own Mesa 22.3 is rejected); elsewhere install your GPU's Vulkan driver or a recent "
-    "mesa-vulkan-drivers. Check that VK_ICD_FILENAMES, if set, names an existing ICD file."
-)
-
-_NO_DEVICE_SIGNS = (
-    "rendering device",  # SAPIEN: "failed to find a rendering device"
-    "initializationfailed",
-    "incompatibledriver",
-    "vkcreateinstance",
-    "libvulkan",
-    "vulkan library",
-    "no vulkan",
-)
-
-
-def is_no_device(err: BaseException) -> bool:
-    text = str(err).lower().replace(" ", "")
-    return any(s.replace(" ", "") in text for s in _NO_DEVICE_SIGNS)
-
-
-def no_device_error(sensor: str, err: BaseException) -> UserError:
-    return UserError(VULKAN_HELP.format(sensor=sensor, why=str(err).strip() or type(err).__name__))
 
 
 def pose_of(sensor: str, states, columns: tuple[str, ...], index: list[int]) -> np.ndarray:

@@ -1,0 +1,53 @@
+"""The base of the SAPIEN sensors: a pose looked up by name in the `depends_on` columns, one scene
+per instance built on construction, and rendering with a missing Vulkan device explained."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from visreach.core.contracts import Sensor, System
+
+from .device import explained, start_scene
+from .pose import pose_columns, pose_of
+
+
+class SapienSensor(Sensor):
+    """Subclasses' configs have `pose` (PoseColumns) and `heading_unit`; they supply `build_scene`,
+    whose scene has `render(x, y, heading_rad)` and `close()`."""
+
+    @classmethod
+    def pose_states(cls, config) -> tuple[str, ...]:
+        return config.pose.states
+
+    @classmethod
+    def check(cls, config, system: System) -> None:
+        pose_columns(cls.name, config.pose, system)
+
+    def __init__(self, config, system: System):
+        super().__init__(config, system)
+        self.columns = pose_columns(self.name, config.pose, system)
+        self._pose_index = [self.columns.index(n) for n in config.pose.states]
+        self._heading_scale = math.pi / 180.0 if config.heading_unit == "deg" else 1.0
+        self._scene = None
+        self._scene = start_scene(self.name, self.build_scene)
+
+    def build_scene(self):
+        raise NotImplementedError
+
+    @property
+    def scene(self):
+        return self._scene
+
+    def observe(self, states: np.ndarray) -> np.ndarray:
+        if self._scene is None:
+            raise RuntimeError(f"{self.name}: observe() after close()")
+        pose = pose_of(self.name, states, self.columns, self._pose_index)
+        with explained(self.name):
+            return self._scene.render(pose[:, 0], pose[:, 1], pose[:, 2] * self._heading_scale)
+
+    def close(self) -> None:
+        if self._scene is not None:
+            self._scene.close()
+            self._scene = None
