@@ -27,7 +27,7 @@ import sapien
 
 from ..sapien_common.meshes import FACES as _FACES
 from ..sapien_common.meshes import box_mesh as _boxes
-from ..sapien_common.meshes import camera, picture
+from ..sapien_common.meshes import SHADER, camera, picture  # noqa: F401  (SHADER: for tests)
 from ..sapien_common.meshes import quad as _quad
 from ..sapien_common.meshes import texture as _texture
 from . import geometry, textures
