@@ -1,6 +1,6 @@
 # An office floor, 16 m x 14 m: open-plan office (south-west), kitchen (south-east), a corridor,
 # a meeting room (north-west) and an office behind a glass partition (north-east).
-# Format: see visreach/worlds/layout.py and docs/indoor-navigation.md. Units m, yaw in degrees.
+# Format: see visreach/worlds/layout/ and docs/indoor-navigation.md. Units m, yaw in degrees.
 # The rooms' `split` says which rooms the waypoint network is trained on (train) and which one is
 # held out for its test error (test); the verification spec specs/waypoint-nav.yaml looks at the
 # held-out office.
