@@ -139,3 +139,18 @@ def test_bad_options_are_user_errors(distractor_run, capsys, args, message):
         main(["explain", str(spec), "--run", str(run), *args])
     assert exc.value.code == 1
     assert message in capsys.readouterr().err
+
+
+def test_fill_from_another_variants_images(plugins, tmp_path_factory, capsys):
+    """--fill reference with --fill-from: the square's pixels replaced by those of a camera that does
+    not see it (the variant `clean`), as the paper blended in the morning marking at night."""
+    text = S.spec_text() + "  clean:\n    sensor: {config: {brightness: 40}}\n"
+    spec, run = _run(tmp_path_factory, "fillfrom", text)
+    out = explain(capsys, spec, run, "--variant", "nominal", "--fill", "reference", "--fill-from", "clean",
+                  "--no-report")
+    assert "fill reference from clean" in out
+    done = [j for j in stored(run) if j["status"] == "explained"]
+    assert done
+    for j in done:
+        assert j["options"]["fill_from"] == "clean"
+        assert iou(Rect(*j["region"]), DISTRACTOR) >= 0.5 and j["caused"], j["evidence"]

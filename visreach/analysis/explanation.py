@@ -34,6 +34,7 @@ class Options:
     patch: int | None = None  # pixels; default: an eighth of the image's shorter side
     stride: int | None = None  # default: half the patch
     fill: str = "background"
+    fill_from: str | None = None  # the variant whose images fill with fill="reference" (default: the reference)
     weights: tuple[float, ...] = (0.25, 0.5, 0.75)
     max_renders: int = 3000
     max_seconds: float = 600.0
@@ -116,7 +117,7 @@ def _outcome(ro, sets) -> dict:
 
 
 def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options(), log=print,
-                 loops=None, starts: list[dict] | None = None) -> dict:
+                 loops=None, starts: list[dict] | None = None, fill_variant=None) -> dict:
     """The explanation of one mode of a failure set, from the store when the same one was made before.
     It starts from the first of `starts` (default: the representative) where the actual variant fails
     and the reference succeeds."""
@@ -137,7 +138,7 @@ def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options
         start, tried, spent = confirming_start(actual, reference, starts or [dict(mode.representative)], loops,
                                                options.dt)
         out = explain_state(actual, reference, start, estimate_map(datas[actual.name]), options, log, loops,
-                            label=f"{actual.name} M{mode.id}")
+                            label=f"{actual.name} M{mode.id}", fill_variant=fill_variant)
     finally:
         if own:
             for loop, _ in loops.values():
@@ -172,31 +173,36 @@ def confirming_start(actual, reference, starts: list[dict], loops: dict, dt: flo
 
 
 def explain_state(actual, reference, state: dict, estimates: dict, options: Options = Options(), log=print,
-                  loops: dict | None = None, label: str | None = None) -> dict:
+                  loops: dict | None = None, label: str | None = None, fill_variant=None) -> dict:
     """The explanation of the failure of `actual` from one start state, against `reference`; not stored.
     `estimates` maps the policy's diagnostics to the states they estimate; `loops` (variant name ->
-    open_loop) lets several explanations share one sensor and policy."""
+    open_loop) lets several explanations share one sensor and policy; `fill_variant` gives the images
+    of --fill reference (default: the reference's)."""
     own = loops is None
     loops = {} if loops is None else loops
-    for v in (actual, reference):
+    fill_variant = fill_variant or reference
+    for v in (actual, reference, fill_variant):
         if v.name not in loops:
             loops[v.name] = open_loop(v)
     try:
-        return _explain(actual, reference, state, estimates, loops, options, log, label or actual.name)
+        return _explain(actual, reference, state, estimates, loops, options, log, label or actual.name,
+                        fill_variant)
     finally:
         if own:
             for loop, _ in loops.values():
                 loop.close()
 
 
-def _explain(actual, reference, state, estimates, loops, options: Options, log, label: str) -> dict:
+def _explain(actual, reference, state, estimates, loops, options: Options, log, label: str, fill_variant) -> dict:
     loop_a, count_a = loops[actual.name]
     loop_r, count_r = loops[reference.name]
-    budget = Budget(options.max_renders, options.max_seconds, [count_a, count_r])
+    loop_f, count_f = loops[fill_variant.name]
     x0 = np.array([[state[s] for s in actual.system.states]])
     state_reference = not is_image(np.asarray(loop_r.sensor.inner.observe(x0[:, loop_r.pose_index]))[0])
-    if state_reference:  # a state sensor renders nothing: its observations do not count
-        budget = Budget(options.max_renders, options.max_seconds, [count_a])
+    counters = [count_a] + ([] if state_reference else [count_r])  # a state sensor renders nothing
+    if options.fill == "reference" and count_f not in counters:
+        counters.append(count_f)
+    budget = Budget(options.max_renders, options.max_seconds, counters)
     horizon = actual.spec.analysis.horizon
     steps = int(np.ceil(horizon / options.dt - 1e-9))
     out = {"variant": actual.name, "reference": reference.name, "start": dict(state), "options": options.to_json(),
@@ -244,13 +250,15 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
     ref_sensor = None
     ref_images = None
     if options.fill == "reference":
-        if tuple(reference.system.depends_on) != tuple(actual.system.depends_on):
-            raise UserError(f"--fill reference: the {reference.name} sensor sees other states than {actual.name}'s")
-        ref_sensor = loop_r.sensor
-        ref_images = np.asarray(ref_sensor.observe(xs[:, loop_r.pose_index]))
+        f = fill_variant.name
+        if tuple(fill_variant.system.depends_on) != tuple(actual.system.depends_on):
+            raise UserError(f"--fill reference: the {f} sensor sees other states than {actual.name}'s")
+        ref_sensor = loop_f.sensor
+        ref_images = np.asarray(ref_sensor.observe(xs[:, loop_f.pose_index]))
         if ref_images.shape != images.shape:
-            raise UserError(f"--fill reference: the {reference.name} sensor gives {ref_images.shape[1:]}, "
-                            f"not images like {actual.name}'s {images.shape[1:]}; use --fill background or blur")
+            raise UserError(f"--fill reference: the {f} sensor gives {ref_images.shape[1:]}, not images like "
+                            f"{actual.name}'s {images.shape[1:]}; use --fill background or blur, or --fill-from "
+                            "a variant with the same camera")
     chosen = pick_frames(departure, options.frames)
     found = _attribute(images, xs, u_ref, chosen, error, filler, ref_images, patch, stride, options)
     frames, region, maps = found.frames, found.region, found.maps

@@ -33,6 +33,9 @@ def _mode_id(text: str | None) -> int | None:
 @click.option("--fill", type=click.Choice(["background", "blur", "reference"]), default="background", show_default=True,
               help="What replaces occluded pixels: the median colour around them, a blur, or the reference "
                    "variant's image of the same state (needs an image sensor there).")
+@click.option("--fill-from", "fill_from", default=None, metavar="VARIANT",
+              help="With --fill reference: this variant's images (default: the reference's), e.g. the morning "
+                   "images for the night variant.")
 @click.option("--frames", type=click.IntRange(1, 16), default=3, show_default=True,
               help="Frames to map: those where the policy departs most from the reference controller.")
 @click.option("--patch", type=click.IntRange(2, 4096), default=None, help="Occluding patch side in pixels "
@@ -45,7 +48,7 @@ def _mode_id(text: str | None) -> int | None:
               help="Rebuild the run's report.html with the verdicts.")
 @set_option
 @quiet_option
-def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seconds, seed, rebuild, overrides, quiet):
+def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_renders, max_seconds, seed, rebuild, overrides, quiet):
     """Which image region causes each failure mode: occlusion maps, then masked re-simulation."""
     from ..analysis.data import from_h5
     from ..analysis.explanation import Options, explain_mode
@@ -58,8 +61,11 @@ def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seco
     if not (run_dir / "results.h5").exists():
         raise UserError(f"--run {run_dir}: no results.h5 here; run `visreach verify {spec} --out {run_dir}` first")
     loaded = _loaded(spec, run_dir, overrides)
-    if variant is not None and variant not in loaded.variants:
-        raise UserError(f"--variant: no variant named {variant!r} (variants: {', '.join(loaded.variants)})")
+    for option, name in (("--variant", variant), ("--fill-from", fill_from)):
+        if name is not None and name not in loaded.variants:
+            raise UserError(f"{option}: no variant named {name!r} (variants: {', '.join(loaded.variants)})")
+    if fill_from is not None and fill != "reference":
+        raise UserError("--fill-from: only with --fill reference")
     wanted = _mode_id(mode)
     datas = from_h5(run_dir, loaded)
     sets, notes = failure_sets(datas)
@@ -74,10 +80,11 @@ def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seco
     if not todo:
         have = ", ".join(f"{fs.actual} M{m.id}" for fs in sets for m in fs.modes) or "none"
         raise UserError(f"--mode {mode}: no such mode (modes: {have})")
-    options = Options(frames=frames, patch=patch, fill=fill, max_renders=max_renders, max_seconds=max_seconds,
-                      seed=seed)
+    options = Options(frames=frames, patch=patch, fill=fill, fill_from=fill_from, max_renders=max_renders,
+                      max_seconds=max_seconds, seed=seed)
+    fill_variant = loaded.variants[fill_from] if fill_from else None
     log(f"explain: {len(todo)} mode(s); budget per mode {max_renders} renders and {max_seconds:g} s; "
-               f"fill {fill}, {frames} frame(s), seed {seed}")
+        f"fill {fill}{' from ' + fill_from if fill_from else ''}, {frames} frame(s), seed {seed}")
     folder = run_dir / "explain"
     loops: dict = {}
     results = []
@@ -87,7 +94,7 @@ def explain(spec, run, mode, variant, fill, frames, patch, max_renders, max_seco
             for name in (fs.actual, fs.reference):
                 if name not in loops:
                     loops[name] = open_loop(datas[name].variant)
-            j = explain_mode(fs, m, datas, folder, options, log=log, loops=loops)
+            j = explain_mode(fs, m, datas, folder, options, log=log, loops=loops, fill_variant=fill_variant)
             if not j.get("reused"):
                 j["figures"] = write_figures(folder, j)
                 (folder / f"{j['tag']}.json").write_text(json.dumps(j, indent=2) + "\n")
