@@ -1,5 +1,6 @@
 """Malformed input, each with the error it must produce: exit status 1, the place, no traceback."""
 
+import json
 import re
 from pathlib import Path
 
@@ -133,3 +134,125 @@ def test_bad_set_option(tmp_path, capsys):
     path = prepare(tmp_path, IDEAL)
     code, err = run_cli(capsys, ["validate", path, "--set", "name.first=3"])
     assert code == 1 and "'name' is not a mapping" in err
+
+
+# --- issue 17: inputs that used to hang, crash late or give a traceback ------------------------------
+
+BIG = "9" * 400
+
+
+def alias_bomb() -> str:
+    """Ten levels of nine aliases: 9**10 values once expanded (generated here, never committed)."""
+    lines = ["visreach: 1", "name: bomb", 'l0: &l0 ["x", "x", "x", "x", "x", "x", "x", "x", "x"]']
+    lines += [f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * 9)}]" for i in range(1, 10)]
+    return "\n".join(lines) + "\n"
+
+
+def brat_goal(goal: str):
+    return lambda: edit(edit(IDEAL, "type: brt", "type: brat"), "failure: abs(px) >= 10", f"goal: {goal}")
+
+
+HARDENING = [
+    # 2: YAML aliases are bounded
+    ("yaml-alias-bomb", alias_bomb, [r"spec.yaml: too many YAML aliases"]),
+    # 5: the sample grid is size-checked like the solve grid
+    ("sample-points-too-large", ideal("horizon: 8.0", "horizon: 8.0\n  sample_points: {px: 100000, py: 101, theta: 100000}"),
+     [r"spec.yaml:\d+: analysis.sample_points: the sample grid 100000 x 101 x 100000 .* GiB"]),
+    # 9: what used to fail only after sampling or solving
+    ("variant-named-dot", ideal("report:", "variants:\n  '.': {system: {parameters: {v: 6.0}}}\nreport:"),
+     [r"variants\.\.: a variant name may hold only letters"]),
+    ("variant-named-empty", ideal("report:", "variants:\n  '': {system: {parameters: {v: 6.0}}}\nreport:"),
+     [r"a variant name may hold only letters"]),
+    ("depends-on-empty", ideal("sensor: {type: state}", "sensor: {type: state, depends_on: []}"),
+     [r"spec.yaml:\d+: sensor.depends_on: name at least one state"]),
+    ("output-time-after-horizon", ideal("horizon: 8.0", "horizon: 8.0\n  output_times: [1, 9]"),
+     [re.escape("analysis.output_times[1]: must be a time in [0, horizon=8] (got 9.0)")]),
+    ("output-time-nan", ideal("horizon: 8.0", "horizon: 8.0\n  output_times: [.nan]"),
+     [re.escape("analysis.output_times[0]: must be a time in [0, horizon=8]")]),
+    ("failure-holds-no-node", ideal("failure: abs(px) >= 10", "failure: abs(px) >= 1000"),
+     [re.escape("failure: the set 'abs(px) >= 1000' holds no node of the grid")]),
+    ("goal-holds-no-node", brat_goal("px >= 100"), [re.escape("goal: the set 'px >= 100' holds no node of the grid")]),
+    # 10: small tracebacks
+    ("yaml-nested-too-deep", lambda: IDEAL + "deep: " + "[" * 5000 + "]" * 5000 + "\n", [r"spec.yaml: the spec is nested too deeply"]),
+    ("integer-400-digits-parameter", ideal("{v: 5.0, L: 5.0}", "{v: 5.0, L: 5.0, big: " + BIG + "}"),
+     [r"system.parameters.big: input should be a valid number"]),
+    ("integer-400-digits-expression", ideal("failure: abs(px) >= 10", "failure: abs(px) >= " + BIG),
+     [r"failure: the integer constant of 400 digits is too large"]),
+    # 13: messages that named the wrong thing
+    ("max-nine-arguments", ideal("failure: abs(px) >= 10", "failure: max(px, px, px, px, px, px, px, px, px) >= 10"),
+     [re.escape("max() takes from 2 to 8 argument(s), got 9")]),
+    ("failure-not-finite", ideal("failure: abs(px) >= 10", "failure: log(px) >= 1"),
+     [r"failure: the set 'log\(px\) >= 1' is NaN or infinite at [\d,]+ node\(s\) of the grid, e.g. at px=-11"]),
+]
+
+
+@pytest.mark.parametrize("case, make, expected", HARDENING, ids=[c[0] for c in HARDENING])
+def test_validate_refuses_at_once(tmp_path, case, make, expected):
+    """Each in a fresh process with a time limit: the alias bomb used to grow memory without bound."""
+    import subprocess
+    import sys
+
+    path = prepare(tmp_path, make())
+    r = subprocess.run([sys.executable, "-m", "visreach", "validate", str(path)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    for pattern in expected:
+        assert re.search(pattern, r.stderr), f"{pattern!r} not in:\n{r.stderr}"
+
+
+def test_one_misspelt_key_hides_no_expression_error(tmp_path, capsys):
+    """16: every problem at once, across stages: the envelope error and both expression errors."""
+    text = edit(IDEAL, "points: 101, unit: m,   label: cross", "pionts: 101, unit: m,   label: cross")
+    text = edit(text, "failure: abs(px) >= 10", "failure: abs(px) >= ")
+    text = edit(text, "px:    v * sin(radians(theta))", "px:    v * sin(radians(thta))")
+    code, err = run_cli(capsys, ["validate", prepare(tmp_path, text)])
+    assert code == 1 and "Traceback" not in err
+    assert "4 problems" in err, err  # points missing, pionts unknown, and the two expressions
+    assert re.search(r"system.states.px.pionts: unknown key", err)
+    assert re.search(r"failure: syntax error", err)
+    assert re.search(r"system.dynamics.px: unknown name 'thta'", err)
+
+
+STATE_CASES = [
+    # 7: a state must be finite and each name given once
+    ("simulate", "--from", "px=nan,py=110,theta=0", "--at/--from: px=nan is not a finite number"),
+    ("simulate", "--from", "px=1,py=inf,theta=0", "--at/--from: py=inf is not a finite number"),
+    ("simulate", "--from", "px=1,px=2,py=110,theta=0", "--at/--from: px is given twice"),
+    ("render", "--at", "px=1,py=110,theta=0,theta=1", "--at: theta is given twice"),
+    ("render", "--at", "px=-inf,py=110,theta=0", "--at: px=-inf is not a finite number"),
+]
+
+
+@pytest.mark.parametrize("command, option, value, message", STATE_CASES, ids=[f"{c[0]}-{c[2]}" for c in STATE_CASES])
+def test_a_state_is_finite_and_named_once(tmp_path, capsys, command, option, value, message):
+    out = tmp_path / "out"
+    code, err = run_cli(capsys, [command, SPECS / "taxinet-ideal.yaml", option, value, "--out", out])
+    assert code == 1 and "Traceback" not in err
+    assert f"error: {message}" in err, err
+    assert not (out / "record.json").exists()
+
+
+def test_falsify_refuses_a_negative_seed(capsys):
+    code, err = run_cli(capsys, ["falsify", SPECS / "taxinet-ideal.yaml", "--budget", "3", "--seed", "-1"])
+    assert code == 2 and "Traceback" not in err
+    assert "Invalid value for '--seed'" in err and "-1" in err
+
+
+def test_an_unknown_visreach_plugins_entry_is_reported(tmp_path, capsys, monkeypatch):
+    """13: VISREACH_PLUGINS naming no installed plugin used to load nothing, silently."""
+    from visreach.core.registry import get_registry
+
+    monkeypatch.setenv("VISREACH_PLUGINS", "visreach_pendulm")
+    get_registry.cache_clear()
+    try:
+        main(["plugins", "--json"])
+        listed = json.loads(capsys.readouterr().out)
+        assert any("VISREACH_PLUGINS names 'visreach_pendulm', which is no installed plugin entry point" in line
+                   for line in listed["broken"])
+        spec = prepare(tmp_path, edit(IDEAL, "sensor: {type: state}", "sensor: {type: pendulum-camera}"))
+        code, err = run_cli(capsys, ["validate", spec])
+        assert code == 1 and "no sensor plugin named 'pendulum-camera'" in err
+        assert "VISREACH_PLUGINS names 'visreach_pendulm'" in err
+    finally:
+        get_registry.cache_clear()

@@ -187,3 +187,26 @@ def test_the_reference_variant(tmp_path):
     assert ideal.reference == "ideal"
     (issue,) = errors(tmp_path, GOOD + "report: {reference: idael}\n")
     assert issue.path == "report.reference" and "no variant named 'idael'" in issue.message and issue.line == 18
+
+
+def test_a_variant_can_change_the_analysis_type(tmp_path):
+    """A brat variant of a brt spec takes its own goal; the main spec's failure set is not carried over."""
+    text = GOOD + '  reach: {analysis: {type: brat}, goal: "abs(x) <= 0.2"}\n'
+    loaded = load_spec(write(tmp_path, text))
+    reach = loaded.variants["reach"]
+    assert reach.spec.analysis.type == "brat" and reach.spec.failure is None and reach.spec.goal == "abs(x) <= 0.2"
+    assert loaded.base.spec.analysis.type == "brt" and loaded.base.spec.failure == "abs(x) >= 0.9"
+
+
+def test_a_variant_that_cannot_merge_is_named(tmp_path):
+    issues = errors(tmp_path, GOOD + "  reach: {analysis: {type: brat}}\n")
+    (issue,) = [i for i in issues if i.path == "goal"]
+    assert "needs a goal set" in issue.message and "in variant 'reach'" in issue.message
+
+
+def test_depends_on_is_kept_when_a_variant_changes_the_sensor_type():
+    merged = merge({"sensor": {"type": "camera", "depends_on": ["x"], "config": {"fov": 60}}},
+                   {"sensor": {"type": "state"}})
+    assert merged == {"sensor": {"type": "state", "depends_on": ["x"]}}
+    own = merge({"sensor": {"type": "camera", "depends_on": ["x"]}}, {"sensor": {"type": "state", "depends_on": ["a"]}})
+    assert own["sensor"]["depends_on"] == ["a"]

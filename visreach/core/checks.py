@@ -20,9 +20,9 @@ from .grid import Grid
 from .sets import ProblemSets
 from .spec import Spec
 
-# validate evaluates the failure and goal sets on the solve grid up to this many nodes (about a
+# validate evaluates the failure and goal sets on the solve grid up to this many nodes (about half a
 # second); a larger grid is checked when verify builds it.
-SET_CHECK_NODES = 4_000_000
+SET_CHECK_NODES = 2_000_000
 SET_KEYS = ("failure", "goal", "obstacles")
 
 
