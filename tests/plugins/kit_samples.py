@@ -258,3 +258,51 @@ class HalfPlane(SetSource):
 
     def level(self, states):
         return np.asarray(states, dtype=np.float64)[:, 0].copy()
+
+
+class EstimatingPolicy(GoodPolicy):
+    """Declares that its diagnostic `est` estimates the state x."""
+
+    name = "kit-estimating"
+
+    @classmethod
+    def state_estimates(cls, config):
+        return {"est": "x"}
+
+
+class StrayEstimatesPolicy(GoodPolicy):
+    name = "kit-stray-estimates"
+
+    @classmethod
+    def state_estimates(cls, config):
+        return {"not_a_diagnostic": "x"}
+
+
+class EstimatesNoStatePolicy(GoodPolicy):
+    name = "kit-estimates-no-state"
+
+    @classmethod
+    def state_estimates(cls, config):
+        return {"est": "speed"}
+
+
+class PosedSensor(GoodSensor):
+    name = "kit-posed"
+
+    @classmethod
+    def pose_states(cls, config):
+        return ("x", "y", "x")
+
+
+class WrongLengthSet(HalfPlane):
+    name = "kit-wrong-length-set"
+
+    def level(self, states):
+        return np.zeros((len(states), 2))
+
+
+class NaNSet(HalfPlane):
+    name = "kit-nan-set"
+
+    def level(self, states):
+        return np.full(len(states), np.nan)

@@ -19,6 +19,7 @@ from visreach.testing import (
     check_policy,
     check_registered,
     check_sensor,
+    check_set_source,
     check_solver,
     grid_states,
     make_problem,
@@ -176,37 +177,18 @@ def test_expert_waypoint():
 
 
 def test_layout_set_source():
-    """The kit has no set-source checks yet: the same rules by hand (config, check, pickling,
-    registration, shape, determinism, batching, empty batch)."""
-    import pickle
-
-    from pydantic import ValidationError
-
-    from visreach.core.errors import UserError
     from visreach.plugins.sets.layout import LayoutObstacles
     from visreach.worlds.layout import load_layout
 
-    def config(**raw):
-        return LayoutObstacles.Config.model_validate(raw, context={"spec_dir": SPECS})
-
-    good = config(layout="layouts/office.yaml", inflate=0.18)
-    assert build_registry(entry_points=False).get("set_sources", "layout").cls is LayoutObstacles
-    with pytest.raises(ValidationError):
-        config(layout="layouts/office.yaml", unknown_key=1)
-    LayoutObstacles.check(good, NAV)
-    for bad in (config(layout="layouts/missing.yaml"), config(layout="layouts/office.yaml", states=["x", "q"])):
-        with pytest.raises(UserError):
-            LayoutObstacles.check(bad, NAV)
-    assert pickle.loads(pickle.dumps(good)) == good and pickle.loads(pickle.dumps(LayoutObstacles)) is LayoutObstacles
-    source = LayoutObstacles(good, NAV)
-    level = source.level(NAV_STATES)
-    assert level.shape == (len(NAV_STATES),) and level.dtype == np.float64
+    config = {"layout": "layouts/office.yaml", "inflate": 0.18}
+    check_set_source(LayoutObstacles, config, NAV, NAV_STATES,
+                     invalid=[{"layout": "layouts/missing.yaml"}, {**config, "states": ["x", "q"]}])
+    check_registered(LayoutObstacles)
+    source = LayoutObstacles(LayoutObstacles.Config.model_validate(config, context={"spec_dir": SPECS}), NAV)
     expected = load_layout(SPECS / "layouts" / "office.yaml").signed_distance(NAV_STATES[:, :2]) - 0.18
-    np.testing.assert_array_equal(level, expected)
-    np.testing.assert_array_equal(source.level(NAV_STATES), level)
-    np.testing.assert_array_equal(np.concatenate([source.level(NAV_STATES[:2]), source.level(NAV_STATES[2:])]), level)
-    assert source.level(NAV_STATES[:0]).shape == (0,)
+    np.testing.assert_array_equal(source.level(NAV_STATES), expected)
     source.close()
+
 
 
 def test_monitored(tmp_path):

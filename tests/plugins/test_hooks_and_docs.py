@@ -67,8 +67,7 @@ def test_every_hook_through_an_installed_entry_point(tmp_path, monkeypatch):
     dist.joinpath("entry_points.txt").write_text("[visreach]\nallhooks = vr_allhooks\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     for kind, cls in SAMPLE.items():
-        if kind != "set_sources":  # the kit has no set-source checks yet
-            check_registered(cls, entry_point="allhooks")
+        check_registered(cls, entry_point="allhooks")
     monkeypatch.setenv("VISREACH_PLUGINS", "allhooks")
     registry = build_registry()
     ours = [r for r in registry if r.source == "vr-allhooks (entry point allhooks)"]
@@ -114,7 +113,7 @@ def test_the_example_declares_its_entry_point():
 
 def test_the_kit_signatures_match_the_docs():
     text = DOC.read_text()
-    for fn in (kit.check_sensor, kit.check_policy, kit.check_dynamics, kit.check_solver):
+    for fn in (kit.check_sensor, kit.check_policy, kit.check_dynamics, kit.check_solver, kit.check_set_source):
         params = [p for p in inspect.signature(fn).parameters if p not in ("cls",)]
         for p in params:
             assert p in text, f"docs/plugins.md does not explain {fn.__name__}'s parameter {p!r}"

@@ -166,3 +166,26 @@ def test_registration_is_checked_against_the_registry():
 def test_diagnostics_may_depend_on_the_config():
     check_policy(S.ConfigDiagnosticsPolicy, {"names": ["p", "q"]}, SYSTEM, STATES, spawn=False)
     fails("class", check_policy, S.RepeatedDiagnosticsPolicy, {}, SYSTEM, STATES, spawn=False)
+
+
+def test_declared_estimates_must_be_diagnostics_and_states():
+    check_policy(S.EstimatingPolicy, {}, SYSTEM, STATES, spawn=False)
+    err = fails("class", check_policy, S.StrayEstimatesPolicy, {}, SYSTEM, STATES, spawn=False)
+    assert "not_a_diagnostic" in str(err)
+    err = fails("class", check_policy, S.EstimatesNoStatePolicy, {}, SYSTEM, STATES, spawn=False)
+    assert "speed" in str(err)
+
+
+def test_declared_pose_states_must_be_distinct_depends_on_states():
+    err = fails("class", check_sensor, S.PosedSensor, {}, SYSTEM, STATES, spawn=False)
+    assert "pose_states" in str(err)
+
+
+def test_a_set_source_passes_and_broken_ones_fail():
+    from visreach.testing import check_set_source
+
+    report = check_set_source(S.HalfPlane, {}, SYSTEM, STATES)
+    assert {"shapes", "finite", "batching", "empty batch", "spawn"} <= set(report.passed)
+    assert check_plugin(S.HalfPlane, {}, SYSTEM, STATES, spawn=False).kind == "set_sources"
+    fails("shapes", check_set_source, S.WrongLengthSet, {}, SYSTEM, STATES, spawn=False)
+    fails("finite", check_set_source, S.NaNSet, {}, SYSTEM, STATES, spawn=False)

@@ -15,12 +15,14 @@ from .policies import POLICIES, check_policy
 from .report import ConformanceError, Report
 from .runner import Kind, label
 from .sensors import SENSORS, check_sensor
+from .set_sources import SET_SOURCES, check_set_source
 from .solvers import SOLVERS, check_solver
 
 # The kinds of `contracts.KINDS` the kit checks, with their check functions.
 KIT: dict[str, tuple[Kind, Any]] = {
     k.name: (k, fn)
-    for k, fn in ((SENSORS, check_sensor), (POLICIES, check_policy), (DYNAMICS, check_dynamics), (SOLVERS, check_solver))
+    for k, fn in ((SENSORS, check_sensor), (POLICIES, check_policy), (DYNAMICS, check_dynamics), (SOLVERS, check_solver),
+                  (SET_SOURCES, check_set_source))
 }
 BASES = {name: kind.base for name, (kind, _) in KIT.items()}
 
@@ -29,11 +31,12 @@ def kind_of(cls) -> Kind:
     for kind, _ in KIT.values():
         if isinstance(cls, type) and issubclass(cls, kind.base):
             return kind
-    raise ConformanceError("class", repr(cls), "not a subclass of Dynamics, Sensor, Policy or Solver")
+    raise ConformanceError("class", repr(cls), "not a subclass of Dynamics, Sensor, Policy, Solver or SetSource")
 
 
 def check_plugin(cls: type, config: Mapping | None, system: System | None = None, *args, **kwargs) -> Report:
-    """Dispatch on the class's kind to check_sensor / check_policy / check_dynamics / check_solver."""
+    """Dispatch on the class's kind to check_sensor / check_policy / check_dynamics / check_solver /
+    check_set_source."""
     return KIT[kind_of(cls).name][1](cls, config, system, *args, **kwargs)
 
 

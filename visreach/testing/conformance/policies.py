@@ -62,6 +62,18 @@ class PolicyKind(Kind):
             run.fail("class", f"diagnostics_for(config) raised {type(exc).__name__}: {exc}")
         if not all(isinstance(d, str) and d for d in names) or len(set(names)) != len(names):
             run.fail("class", f"diagnostics_for(config) must give distinct non-empty names, got {names!r}")
+        try:
+            estimates = dict(run.cls.state_estimates(model))
+        except Exception as exc:  # noqa: BLE001
+            run.fail("class", f"state_estimates(config) raised {type(exc).__name__}: {exc}")
+        unknown = sorted(d for d in estimates if d not in names)
+        if unknown:
+            run.fail("class", f"state_estimates(config) names {unknown}, which are not diagnostics of this config "
+                     f"({list(names)}); it maps diagnostics to the states they estimate")
+        states = sorted(s for s in estimates.values() if s not in run.system.states)
+        if states:
+            run.fail("class", f"state_estimates(config) maps to {states}, which are not states of the system "
+                     f"({list(run.system.states)})")
 
 
 POLICIES = PolicyKind()

@@ -8,8 +8,10 @@ from dataclasses import dataclass, field
 UNKNOWN_KEY = "visreach_conformance_unknown_key"
 
 CHECKS: dict[str, str] = {
-    "class": "the class subclasses the kind's base class (Dynamics, Sensor, Policy, Solver), has a non-empty "
-             "`name` and a pydantic `Config`; a policy's diagnostics_for(config) gives distinct names",
+    "class": "the class subclasses the kind's base class (Dynamics, Sensor, Policy, Solver, SetSource), has a "
+             "non-empty `name` and a pydantic `Config`; a policy's diagnostics_for(config) gives distinct names and "
+             "its state_estimates(config) maps some of them to states; a sensor's pose_states(config) are distinct "
+             "depends_on states",
     "config": "the valid config is accepted; a config with an unknown key is refused (extra='forbid'); the "
               "validated config dumps to JSON; its JSON Schema builds; every field has a description",
     "check": "`check(config, system)` accepts the valid config, and every config in `invalid` is refused "
@@ -18,8 +20,8 @@ CHECKS: dict[str, str] = {
                 "import the class by its module path)",
     "create": "the plugin is created from (config, system)",
     "shapes": "outputs have the batched shapes of the contract ([B, ...] for B inputs)",
-    "dtypes": "outputs are numeric arrays (controls, derivatives and values floating point)",
-    "finite": "controls, derivatives and values contain no NaN or infinity",
+    "dtypes": "outputs are numeric arrays (controls, derivatives, levels and values floating point)",
+    "finite": "controls, derivatives, levels and values contain no NaN or infinity",
     "determinism": "the same input twice gives bit-identical output",
     "batching": "a batch cut in two gives the rows of the whole batch (within rtol/atol)",
     "empty batch": "a batch of zero states gives outputs of shape [0, ...] and does not raise",

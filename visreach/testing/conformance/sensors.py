@@ -18,6 +18,16 @@ class SensorKind(Kind):
     def run(self, plugin, inputs):
         return {"observations": as_array(plugin.observe(inputs["states"]), "observe() returned")}
 
+    def check_config(self, run: Run, model) -> None:
+        try:
+            pose = tuple(run.cls.pose_states(model))
+        except Exception as exc:  # noqa: BLE001
+            run.fail("class", f"pose_states(config) raised {type(exc).__name__}: {exc}")
+        columns = run.system.depends_on or run.system.states
+        if pose and (len(set(pose)) != len(pose) or not set(pose) <= set(columns)):
+            run.fail("class", f"pose_states(config) must name distinct states of depends_on {list(columns)} "
+                     f"(x, y, heading), or none; got {list(pose)}")
+
 
 SENSORS = SensorKind()
 
