@@ -75,6 +75,7 @@ class FieldStore:
                 fh["done"][...]
                 fh["digest"][...]
         except Exception as exc:  # any failure to read it (HDF5 reports many kinds) makes it unusable
+            _raise_if_in_use(exc, self.path)
             return f"cannot be read ({_first_line(exc)})"
         return None
 
@@ -94,6 +95,7 @@ class FieldStore:
                     if not ok:
                         damaged.append(int(b))
         except Exception as exc:
+            _raise_if_in_use(exc, self.path)
             self._set_aside(f"cannot be read ({_first_line(exc)})", log)
             return np.zeros(self.n_batches, bool)
         if damaged:
@@ -209,6 +211,12 @@ class FieldStore:
         with disk_errors(self.path):
             self.path.replace(aside)
         log(f"note: {self.path} {problem}; set aside as {aside.name}, sampling the field again")
+
+
+def _raise_if_in_use(exc: BaseException, path: Path) -> None:
+    """HDF5's file lock taken by another process is not damage: never set a file in use aside."""
+    if "unable to lock file" in str(exc):
+        raise UserError(f"{path} is in use by another process (HDF5 file lock); wait for it to finish") from None
 
 
 def _first_line(exc: BaseException) -> str:

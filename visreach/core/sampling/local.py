@@ -14,10 +14,12 @@ import queue
 import signal
 import threading
 import traceback
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from typing import Callable
 
 from ..errors import UserError
+from ..signals import check_terminated, polled
 from .worker import Recipe, Worker
 
 OnResult = Callable[..., None]
@@ -49,11 +51,16 @@ class LocalExecutor:
         returns each worker's peak resident memory in MB."""
         if not batches:
             return []
+        with polled():
+            return self._run(recipe, batches, on_result)
+
+    def _run(self, recipe: Recipe, batches: list[int], on_result: OnResult) -> list[float]:
         if self.n_workers <= 1:
             worker = Worker(recipe, 0)
             try:
                 for b in batches:
                     on_result(*worker.run(b))
+                    check_terminated()
             finally:
                 peak = worker.close()
             return [peak]
@@ -63,33 +70,29 @@ class LocalExecutor:
 def _run_pool(recipe: Recipe, batches: list[int], n: int, on_result: OnResult) -> list[float]:
     ctx = mp.get_context("spawn")
     tasks, results = ctx.Queue(), ctx.Queue()
-    for b in batches:
-        tasks.put(b)
-    for _ in range(n):
-        tasks.put(None)
-    # The workers start with Ctrl-C ignored (an ignored signal stays ignored across exec, and Python
-    # then installs no handler of its own), so an interrupt reaches only this process, which stops
-    # them: one line, not a traceback from each worker still starting up.
-    handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if _main_thread() else None
-    procs = []
-    try:
-        for i in range(n):
-            p = ctx.Process(target=_serve, args=(recipe, i, os.getpid(), tasks, results), daemon=True,
-                            name=f"visreach-sampler-{i}")
-            p.start()
-            procs.append(p)
-    finally:
-        if handler is not None:
-            signal.signal(signal.SIGINT, handler)
+    procs: list = []
     peaks: dict[int, float] = {}
     try:
+        for b in batches:
+            tasks.put(b)
+        for _ in range(n):
+            tasks.put(None)
+        with _ctrl_c_held() as launching:
+            for i in range(n):
+                p = ctx.Process(target=_serve, args=(recipe, i, os.getpid(), tasks, results), daemon=True,
+                                name=f"visreach-sampler-{i}")
+                with launching():
+                    p.start()
+                procs.append(p)
         left = len(batches)
         while left or len(peaks) < n:
             try:
                 kind, index, payload = results.get(timeout=0.5)
             except queue.Empty:
+                check_terminated()
                 _check_alive(procs, peaks)
                 continue
+            check_terminated()
             if kind == "done":
                 on_result(*payload)
                 left -= 1
@@ -115,8 +118,39 @@ def _run_pool(recipe: Recipe, batches: list[int], n: int, on_result: OnResult) -
     return [peaks[i] for i in sorted(peaks)]
 
 
-def _main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
+@contextmanager
+def _ctrl_c_held():
+    """Launch workers that ignore Ctrl-C from their first instant; hold a Ctrl-C meanwhile.
+
+    An ignored signal stays ignored across exec (and Python then installs no handler of its own),
+    so a terminal's Ctrl-C, which goes to the whole process group, reaches only this process, which
+    stops the workers: one line, not a traceback from each worker still importing. Here Ctrl-C is
+    ignored only while a worker is launched (milliseconds; one pressed then is lost), and held, to
+    be raised once all are launched, in between.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield nullcontext
+        return
+    held = []
+
+    def hold(*_):
+        held.append(1)
+
+    @contextmanager
+    def launching():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, hold)
+
+    handler = signal.signal(signal.SIGINT, hold)
+    try:
+        yield launching
+    finally:
+        signal.signal(signal.SIGINT, handler)
+    if held:
+        raise KeyboardInterrupt
 
 
 def _check_alive(procs, peaks) -> None:
@@ -127,7 +161,11 @@ def _check_alive(procs, peaks) -> None:
 
 
 def _serve(recipe: Recipe, index: int, parent: int, tasks, results) -> None:
-    """A worker process: batches from `tasks` until a None, results and then its peak memory back."""
+    """A worker process: batches from `tasks` until a None, results and then its peak memory back.
+
+    Ctrl-C is left to the parent (see _ctrl_c_held), which stops the workers.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # already, unless launched from another thread
     try:
         worker = Worker(recipe, index, parent=parent)
         while (batch := tasks.get()) is not None:

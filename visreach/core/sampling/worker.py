@@ -83,13 +83,12 @@ class Worker:
     """Set-up (core pinning, one thread) and the pipeline; close() undoes what set-up changed.
 
     `pin`: pin to core `index` (renderers sharing cores ran several times slower).
-    `parent`: the pid of the process that waits for this one: exit when it dies, and leave Ctrl-C to
-    it (it stops the workers itself), so a killed run leaves no worker behind and prints one line.
+    `parent`: the pid of the process that waits for this one: exit when it dies, so a killed run
+    leaves no worker behind.
     """
 
     def __init__(self, recipe: Recipe, index: int = 0, pin: bool = True, parent: int | None = None):
         if parent is not None:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
             exit_with_parent(parent)
         self._affinity = _affinity()
         os.environ.setdefault("OMP_NUM_THREADS", "1")
