@@ -32,7 +32,7 @@ analysis: {type: brt, horizon: 2.0, batch_size: 256, solver: {type: levelset, co
 
 def start(spec: Path, out: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "visreach.cli.main", "verify", str(spec), "--out", str(out),
-                             "--workers", "1", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                             "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def done_batches(out: Path) -> tuple[int, int]:

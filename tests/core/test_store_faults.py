@@ -186,7 +186,7 @@ def test_a_real_full_disk_gives_one_clear_error_and_poisons_no_rerun(tmp_path, t
     assert "Traceback" not in short.stderr
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]
     subprocess.run(["mount", "-o", "remount,size=16M", str(tmpfs)], check=True)
-    ok = cli("verify", spec, "--out", out, "--workers", "1", "--quiet")
+    ok = cli("verify", spec, "--out", out, "--workers", "1")
     assert ok.returncode == 0 and "field reused" in ok.stdout, ok.stdout + ok.stderr
     ref = cli("verify", spec, "--out", tmp_path / "ref", "--workers", "1", "--quiet")
     with h5py.File(out / "results.h5") as a, h5py.File(tmp_path / "ref" / "results.h5") as b:
