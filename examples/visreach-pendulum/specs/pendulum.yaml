@@ -42,7 +42,7 @@ report:
 
 variants:
   ideal:
-    sensor: {type: state}
+    sensor: {type: state, depends_on: [theta, omega]}   # the law reads the rate too
     policy:
       type: state-feedback
       config: {law: {u: "clip(-(20 * theta + 5 * omega), -6, 6)"}}
