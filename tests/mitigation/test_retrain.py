@@ -58,3 +58,19 @@ def test_a_policy_without_a_network_is_refused(ideal_run, tmp_path):
     export(loaded, out, data, Options(variants=("nominal",), samples=60), log=quiet)
     with pytest.raises(UserError, match="no torch network"):
         retrain(loaded.base, data, tmp_path / "w.pt", epochs=1, log=quiet)
+
+
+def test_original_training_data_is_mixed_in_and_checked(camera_run, tmp_path):
+    from visreach.mitigation.dataset import read
+    from visreach.mitigation.retrain import train_inputs
+
+    loaded, _, _, data = camera_run
+    policy = loaded.base.policy.create(loaded.base.system)
+    rec = read(data, split=0)
+    features = train_inputs(policy, rec).numpy()
+    np.savez(tmp_path / "cache.npz", train_states=rec.states, train_features=features)
+    record = retrain(loaded.base, data, tmp_path / "w.pt", original=tmp_path / "cache.npz", epochs=1, log=quiet)
+    assert record["original_records"] == len(rec.states)
+    np.savez(tmp_path / "bad.npz", states=rec.states, features=features[:, :10])
+    with pytest.raises(UserError, match=r"--original .*do not match this policy's inputs \[128\]"):
+        retrain(loaded.base, data, tmp_path / "w.pt", original=tmp_path / "bad.npz", epochs=1, log=quiet)

@@ -74,10 +74,11 @@ def train_monitor(data, out, epochs, threshold, seed, quiet):
 
     log = (lambda m: None) if quiet else (lambda m: click.echo(m, err=True))
     record = train(Path(data), Path(out), epochs=epochs, seed=seed, threshold=threshold, log=log)
+    Path(out).with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
     h = record["held_out"]
     click.echo(f"train-monitor: held-out precision {h['precision']:.3f}, recall {h['recall']:.3f}, fires on "
                f"{h['fires_on_safe']:.1%} of safe states ({record['held_out_records']} records) in "
-               f"{record['seconds']} s -> {out}")
+               f"{record['seconds']} s -> {out} (record {Path(out).with_suffix('.json')})")
 
 
 @click.command()

@@ -115,12 +115,14 @@ def _subset(records: dataset.Records, keep: np.ndarray) -> dataset.Records:
 
 
 def _original(path: Path, names, cols, feature_shape):
-    """A training cache (npz with `states` and `features`, as the training commands write with --data)."""
+    """A training cache: an npz with `states` and `features` (or the `train_` ones that the TinyTaxiNet
+    training command writes with --data)."""
     import torch
 
     try:
         with np.load(path) as z:
-            states, features = z["states"], z["features"]
+            prefix = "" if "states" in z.files else "train_"
+            states, features = z[f"{prefix}states"], z[f"{prefix}features"]
     except (OSError, KeyError, ValueError) as exc:
         raise UserError(f"--original {path}: not a training cache with states and features ({exc})") from None
     if tuple(features.shape[1:]) != tuple(feature_shape) or states.shape[1] != len(names):
