@@ -94,3 +94,17 @@ def test_camera_records_hold_the_rendered_images(camera_run):
     rec = read(data)
     assert rec.observations.shape == (160, 128, 256, 3) and rec.observations.dtype == np.uint8
     assert rec.observations.std() > 5  # real pictures, not blanks
+
+
+def test_the_torch_dataset_reads_one_split(ideal_run, tmp_path):
+    import torch
+
+    from visreach.mitigation.torch_data import BRTDataset
+
+    loaded, _, out = ideal_run
+    path = tmp_path / "t.h5"
+    export(loaded, out, path, Options(variants=("nominal",), samples=100), log=quiet)
+    train, held = BRTDataset(path, split=0), BRTDataset(path, split=1)
+    assert len(train) + len(held) == 100 and len(held) > 0
+    obs, label, state = next(iter(torch.utils.data.DataLoader(train, batch_size=8)))
+    assert obs.shape == (8, 3) and label.dtype == torch.bool and torch.allclose(obs, state)
