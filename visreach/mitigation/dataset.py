@@ -42,10 +42,11 @@ class Options:
 
 
 def fingerprint(variant: Variant) -> str:
-    """What makes two specs' observations and labels comparable: states, grid, sensor, failure."""
+    """What makes two specs' observations and labels comparable: states and ranges, sensor, failure set."""
     spec = variant.spec
     material = {
-        "states": {k: v.model_dump(mode="json") for k, v in spec.system.states.items()},
+        # Not the number of points: labels from a fine run serve a coarse one and back.
+        "states": {k: [list(v.range), v.periodic] for k, v in spec.system.states.items()},
         "sensor": spec.sensor.model_dump(mode="json"),
         "depends_on": list(variant.system.depends_on),
         "failure": spec.failure, "goal": spec.goal, "type": spec.analysis.type,
