@@ -256,3 +256,12 @@ def test_an_unknown_visreach_plugins_entry_is_reported(tmp_path, capsys, monkeyp
         assert "VISREACH_PLUGINS names 'visreach_pendulm'" in err
     finally:
         get_registry.cache_clear()
+
+
+def test_a_yaml_tag_that_builds_an_object_is_refused_wherever_it_is(tmp_path, capsys):
+    marker = tmp_path / "ran"
+    text = edit(IDEAL, "description: >", f"notes: !!python/object/apply:os.system {{args: ['touch {marker}']}}\ndescription: >")
+    code, err = run_cli(capsys, ["validate", prepare(tmp_path, text)])
+    assert code == 1 and "Traceback" not in err
+    assert re.search(r"spec.yaml:\d+: notes: the YAML tag 'tag:yaml.org,2002:python/object/apply:os.system' is not allowed", err)
+    assert not marker.exists()

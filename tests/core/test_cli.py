@@ -171,3 +171,10 @@ def test_the_shipped_schema_is_what_visreach_schema_writes(tmp_path):
         "docs/visreach.schema.json is stale: run `make schema` (visreach schema --out docs)"
     for spec in SPECS.glob("*.yaml"):
         assert spec.read_text().startswith("# yaml-language-server: $schema=../docs/visreach.schema.json")
+    configs = (tmp_path / "plugin-configs.md").read_text()
+    assert (SPECS.parent / "docs" / "plugin-configs.md").read_text() == configs, \
+        "docs/plugin-configs.md is stale: run `make schema` (visreach schema --out docs)"
+    from visreach.core.registry import build_registry
+
+    for reg in build_registry(entry_points=False):
+        assert f"### `{reg.name}`" in configs, f"docs/plugin-configs.md does not document {reg.name}"

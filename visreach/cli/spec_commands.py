@@ -10,6 +10,7 @@ import click
 from .options import load, quiet_option, set_option, spec_argument
 
 SCHEMA_FILE = "visreach.schema.json"
+CONFIGS_FILE = "plugin-configs.md"
 
 
 @click.command()
@@ -56,10 +57,12 @@ def plugins(as_json, quiet):
 
 @click.command()
 @click.option("--out", type=click.Path(file_okay=False), metavar="DIR",
-              help=f"Write DIR/{SCHEMA_FILE} instead of printing the schema.")
+              help=f"Write DIR/{SCHEMA_FILE} and DIR/{CONFIGS_FILE} (every plugin's config keys) instead of "
+                   "printing the schema.")
 @quiet_option
 def schema(out, quiet):
     """Print the JSON Schema of the spec, plugin configs included (for YAML editors)."""
+    from ..core.registry import get_registry
     from ..core.schema import spec_schema
 
     text = json.dumps(spec_schema(), indent=2) + "\n"
@@ -67,15 +70,17 @@ def schema(out, quiet):
         click.echo(text, nl=False)
         return
     from ..core.errors import UserError
+    from .config_docs import plugin_configs_markdown
 
-    path = Path(out) / SCHEMA_FILE
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-    except OSError as exc:
-        raise UserError(f"--out {out}: cannot write {path} ({exc.strerror or exc})") from None
-    if not quiet:
-        click.echo(f"wrote {path}")
+    for path, content in ((Path(out) / SCHEMA_FILE, text), (Path(out) / CONFIGS_FILE,
+                                                           plugin_configs_markdown(get_registry()))):
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(content)
+        except OSError as exc:
+            raise UserError(f"--out {out}: cannot write {path} ({exc.strerror or exc})") from None
+        if not quiet:
+            click.echo(f"wrote {path}")
 
 
 COMMANDS = (validate, plugins, schema)

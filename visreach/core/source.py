@@ -19,6 +19,9 @@ MAX_ALIASES = 1_000
 MAX_DEPTH = 64
 
 
+PLAIN_TAGS = ("tag:yaml.org,2002:map", "tag:yaml.org,2002:seq")
+
+
 class _TooLarge(Exception):
     pass
 
@@ -104,6 +107,11 @@ def load_file(path: Path) -> Located:
 def _convert(node: yaml.Node, path: Path_, located: Located, issues: list[Issue], budget: _Budget) -> Any:
     budget.take(node, len(path))
     located.lines[path] = node.start_mark.line + 1
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)) and node.tag not in PLAIN_TAGS:
+        # A tag asks for an object to be built (!!python/object/apply: ...); a spec holds plain data only.
+        issues.append(Issue(dotted(path), f"the YAML tag {node.tag!r} is not allowed: a spec holds plain data only",
+                            file=located.file, line=node.start_mark.line + 1))
+        return None
     if isinstance(node, yaml.MappingNode):
         out: dict[Any, Any] = {}
         for key_node, value_node in node.value:
