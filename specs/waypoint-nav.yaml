@@ -48,7 +48,10 @@ obstacles: {type: layout, config: {layout: layouts/office.yaml, states: [x, y], 
 analysis:
   type: brat
   horizon: 25.0       # the farthest corners are about 12 m of path from the goal at <= 0.6 m/s
-  solver: {type: levelset, config: {accuracy: low}}
+  # medium (ENO2 + RK2), not low: first-order upwinding smears the value over the 25 s horizon by
+  # more than the 0.3 m goal disc, and the reach-avoid set then collapses (the doomed set of any
+  # controller came out 79% of the free floor with low and 3% with medium on a 26 x 26 grid)
+  solver: {type: levelset, config: {accuracy: medium}}
 
 variants:
   # The reference: the map expert's waypoint from the true pose, through the same planner. What

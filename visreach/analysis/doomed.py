@@ -78,18 +78,29 @@ def candidate_fields(variant: Variant, bounds: Mapping[str, tuple[float, float]]
 
 
 def doomed_set(variant: Variant, bounds: Mapping[str, tuple[float, float]], saturate: Sequence[str] = (),
-               grid: Grid | None = None, progress=None) -> DoomedSet:
-    """Solve the variant's problem for the best control in `bounds` (one [lo, hi] per control)."""
+               grid: Grid | None = None, progress=None, avoid_only: bool = False,
+               horizon: float | None = None) -> DoomedSet:
+    """Solve the variant's problem for the best control in `bounds` (one [lo, hi] per control).
+
+    avoid_only (brat): the states from which no control avoids the obstacles for the horizon (too
+    fast towards a wall), a BRT of the obstacles that needs no goal; the full question (no control
+    reaches the goal) also loses every state that the grid cannot resolve a path from. `horizon`
+    replaces the spec's (a robot that has stopped stays safe, so the avoid set settles early)."""
     grid = grid or variant.grid
     sets = ProblemSets.of(variant)
     analysis = variant.spec.analysis
     mode = analysis.type
     target = ProblemSets.on_grid(sets.target, grid)
     obstacle = ProblemSets.on_grid(sets.obstacle, grid) if sets.obstacle else None
+    if avoid_only:
+        if mode != "brat" or obstacle is None:
+            raise UserError("doomed set: avoid_only needs a brat with obstacles")
+        mode, target, obstacle = "brt", obstacle, None
     fields = candidate_fields(variant, bounds, grid, saturate)
-    # brat and brs/brt-of-a-goal ask whether some control gets in; a brt of a failure set whether some avoids it
-    choose = "min" if mode == "brat" or mode == "brs" else "max"
-    problem = Problem(grid=grid, field=fields, mode=mode, target=target, horizon=analysis.horizon,
+    # a brat asks whether some control reaches the goal; a brt of a failure set whether some avoids it
+    choose = "min" if mode == "brat" else "max"
+    problem = Problem(grid=grid, field=fields, mode=mode, target=target,
+                      horizon=analysis.horizon if horizon is None else float(horizon),
                       obstacle=obstacle, choose=choose)
     del fields
     solver = variant.solver.create(variant.system)

@@ -1,0 +1,140 @@
+"""Checks of the indoor navigation case that docs/indoor-navigation.md quotes, each with real rollouts
+(visreach.core.simulate.ClosedLoop: the variant's own sensor and policy at every 0.1 s step, RK4).
+
+    python scripts/indoor_check.py reach  [--n 1000]            # the expert's reach from free states
+    python scripts/indoor_check.py doomed [--set K=V ...]        # the doomed set on the spec's grid
+    python scripts/indoor_check.py tube RUN [--n 200]            # tube vs rollouts, both variants
+
+`tube` reads RUN/results.h5 of `visreach verify specs/waypoint-nav.yaml --out RUN`, picks seeded
+random grid nodes that are free and more than one cell from the tube's boundary (every neighbour
+within one cell has the same verdict), and rolls each variant out from them for the horizon.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+SPEC = Path(__file__).resolve().parents[1] / "specs" / "waypoint-nav.yaml"
+BOUNDS = {"a": (-1.0, 1.0), "alpha": (-2.0, 2.0)}  # the planner's acceleration clip (spec limits)
+
+
+def free_starts(expert, n, rng, v=None):
+    """n seeded positions in the region, clear of the inflated obstacles, connected to the goal."""
+    pts = []
+    while len(pts) < n:
+        xy = rng.uniform([6.0, 4.5], [16.0, 14.5], size=(4 * n, 2))
+        ok = np.isfinite(expert.cost(xy)) & (np.hypot(xy[:, 0] - expert.goal[0], xy[:, 1] - expert.goal[1]) > 0.3)
+        pts.extend(xy[ok].tolist())
+    xy = np.array(pts[:n])
+    th = rng.uniform(-np.pi, np.pi, n)
+    if v is None:
+        return np.column_stack([xy, th, rng.uniform(0, 0.6, n), rng.uniform(-1.1, 1.1, n)])
+    return np.column_stack([xy, th, np.full(n, v), np.zeros(n)])
+
+
+def reach(args):
+    from visreach.core.loader import load_spec
+    from visreach.core.simulate import ClosedLoop
+
+    loop = ClosedLoop(load_spec(SPEC, args.set).variants["ideal"])
+    for label, v in (("v = 0.3, omega = 0", 0.3), ("all v, omega", None)):
+        x0 = free_starts(loop.policy.expert, args.n, np.random.default_rng(args.seed), v)
+        t = time.perf_counter()
+        r = loop.rollout(x0, horizon=loop.variant.spec.analysis.horizon, dt=0.1, hold=True)
+        crashed = np.isfinite(r.failure_time)
+        print(f"expert, {label}: reached the goal from {(~r.failed).mean():.1%} of {args.n} free starts "
+              f"(crashed {crashed.mean():.1%}, timed out {(r.failed & ~crashed).mean():.1%}; "
+              f"{time.perf_counter() - t:.1f} s)")
+    loop.close()
+
+
+def doomed(args):
+    from visreach.analysis.doomed import doomed_set
+    from visreach.core.loader import load_spec
+    from visreach.core.sets import ProblemSets
+
+    variant = load_spec(SPEC, args.set).variants["ideal"]
+    grid = variant.grid
+    free = ProblemSets.on_grid(ProblemSets.of(variant).obstacle, grid) > 0
+    t = time.perf_counter()
+    d = doomed_set(variant, BOUNDS, saturate=("v", "omega"), avoid_only=args.avoid_only, horizon=args.horizon)
+    kind = "cannot avoid the obstacles" if args.avoid_only else "cannot reach the goal"
+    iv, io = grid.axes[3].nearest(0.3), grid.axes[4].nearest(0.0)
+    print(f"doomed ({kind}, any |a| <= 1, |alpha| <= 2) on {'x'.join(map(str, grid.shape))}: "
+          f"{d.mask[free].mean():.1%} of the free states, {d.mask[..., iv, io][free[..., iv, io]].mean():.1%} "
+          f"at v = 0.3, omega = 0 ({time.perf_counter() - t:.0f} s, {d.info['steps']} steps)")
+    if args.out:
+        np.save(args.out, d.mask)
+
+
+def tube(args):
+    from scipy import ndimage
+
+    from visreach.analysis.data import from_h5
+    from visreach.core.loader import load_spec
+    from visreach.core.simulate import ClosedLoop
+
+    loaded = load_spec(SPEC, args.set)
+    datas = from_h5(Path(args.run), loaded)
+    doomed = np.load(args.doomed) if args.doomed else None
+    out = {}
+    for name, data in datas.items():
+        grid, fail = data.grid, data.tube
+        free = data.obstacle > 0
+        modes = ["wrap" if a.periodic else "nearest" for a in grid.axes]
+        same = ndimage.maximum_filter(fail, size=3, mode=modes) == ndimage.minimum_filter(fail, size=3, mode=modes)
+        eligible = np.flatnonzero((same & ndimage.minimum_filter(free, size=3, mode=modes)).reshape(-1))
+        rng = np.random.default_rng(args.seed)
+        pick = rng.choice(eligible, size=min(args.n, len(eligible)), replace=False)
+        idx = np.unravel_index(pick, grid.shape)
+        x0 = np.stack([grid.coordinates[d][i] for d, i in enumerate(idx)], axis=1)
+        loop = ClosedLoop(data.variant)
+        t = time.perf_counter()
+        r = loop.rollout(x0, horizon=data.horizon, dt=0.1, hold=True)
+        loop.close()
+        tube_says_fail = fail[idx]
+        agree = tube_says_fail == r.failed
+        inside = ~tube_says_fail
+        line = (f"{name}: {agree.mean():.1%} agreement on {len(pick)} nodes ({len(eligible):,} eligible); "
+                f"in the tube {inside.sum()}: {(~r.failed[inside]).sum()} reached the goal; "
+                f"outside {(~inside).sum()}: {r.failed[~inside].sum()} failed "
+                f"({time.perf_counter() - t:.0f} s); tube {1 - fail[free].mean():.1%} of free states")
+        if doomed is not None:
+            line += f"; doomed among the outside starts that reached the goal: {doomed[idx][~inside & ~r.failed].sum()}"
+        print(line)
+        out[name] = {"agreement": float(agree.mean()), "n": int(len(pick)), "in_tube": int(inside.sum()),
+                     "in_tube_reached": int((~r.failed[inside]).sum()), "outside": int((~inside).sum()),
+                     "outside_failed": int(r.failed[~inside].sum()), "tube_of_free": float(1 - fail[free].mean())}
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="what", required=True)
+    for name in ("reach", "doomed", "tube"):
+        p = sub.add_parser(name)
+        p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
+        p.add_argument("--seed", type=int, default=0)
+        if name == "reach":
+            p.add_argument("--n", type=int, default=1000)
+        if name == "doomed":
+            p.add_argument("--avoid-only", action="store_true", help="no control avoids the obstacles")
+            p.add_argument("--horizon", type=float, default=None)
+            p.add_argument("--out", help="save the doomed mask (.npy)")
+        if name == "tube":
+            p.add_argument("run")
+            p.add_argument("--n", type=int, default=200)
+            p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
+            p.add_argument("--json")
+    args = ap.parse_args()
+    {"reach": reach, "doomed": doomed, "tube": tube}[args.what](args)
+
+
+if __name__ == "__main__":
+    main()
