@@ -4,6 +4,7 @@
     python scripts/indoor_check.py reach  [--n 1000]            # the expert's reach from free states
     python scripts/indoor_check.py doomed [--set K=V ...]        # the doomed set on the spec's grid
     python scripts/indoor_check.py tube RUN [--n 200]            # tube vs rollouts, both variants
+    python scripts/indoor_check.py hypotheses [--images DIR]     # the paper's three failure hypotheses
 
 `tube` reads RUN/results.h5 of `visreach verify specs/waypoint-nav.yaml --out RUN`, picks seeded
 random grid nodes that are free and more than one cell from the tube's boundary (every neighbour
@@ -114,10 +115,53 @@ def tube(args):
         Path(args.json).write_text(json.dumps(out, indent=1))
 
 
+# The paper's hypotheses: a start that should show each, and the ablation that tests its cause.
+HYPOTHESES = {
+    # the closed glass door at x = 9 in the partition y = 7.6: the floor behind it is seen through it
+    "glass-door": ((9.0, 6.85, 1.5707963267948966, 0.3, 0.0), ["sensor.config.show_glass=true"]),
+    # the recess by the shelf and cabinet against the dark east wall, facing that wall
+    "recess": ((15.1, 9.45, 0.0, 0.3, 0.0), ["sensor.config.materials.accent=[0.80, 0.78, 0.72]"]),
+    # past the chair by the square table (a chair's legs with floor between them), towards the goal
+    "thin-obstacles": ((11.3, 12.3, -1.5707963267948966, 0.3, 0.0), ["sensor.config.materials.chair_red=[0.9, 0.9, 0.1]"]),
+}
+
+
+def hypotheses(args):
+    from visreach.analysis.trajectories import to_rgb
+    from visreach.core.loader import load_spec
+    from visreach.core.simulate import ClosedLoop
+
+    images = Path(args.images) if args.images else None
+    if images:
+        images.mkdir(parents=True, exist_ok=True)
+    for name, (x0, ablation) in HYPOTHESES.items():
+        row = [name, f"start {x0}"]
+        for label, overrides, variant in (("camera", [], "base"), ("ablated camera", ablation, "base"),
+                                          ("expert", [], "ideal")):
+            loaded = load_spec(SPEC, args.set + overrides)
+            loop = ClosedLoop(loaded.base if variant == "base" else loaded.variants[variant])
+            r = loop.rollout(np.array([x0]), horizon=loaded.base.spec.analysis.horizon, dt=0.1, hold=True,
+                             keep_observations=images is not None and variant == "base")
+            loop.close()
+            end = r.states[-1, 0]
+            crashed = np.isfinite(r.failure_time[0])
+            outcome = "reached the goal" if not r.failed[0] else (
+                f"crashed at t = {r.failure_time[0]:.1f} s, ({end[0]:.2f}, {end[1]:.2f})" if crashed else "timed out")
+            row.append(f"{label}: {outcome}")
+            if images is not None and r.observations:
+                from PIL import Image
+
+                k = int(round(r.failure_time[0] / 0.1)) - 1 if crashed else len(r.observations) - 1
+                for tag, obs in (("start", r.observations[0]), ("end", r.observations[max(0, min(k, len(r.observations) - 1))])):
+                    Image.fromarray(to_rgb(obs[0])).resize((192, 192), Image.NEAREST).save(
+                        images / f"{name}-{label.replace(' ', '-')}-{tag}.png")
+        print("; ".join(row))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
-    for name in ("reach", "doomed", "tube"):
+    for name in ("reach", "doomed", "tube", "hypotheses"):
         p = sub.add_parser(name)
         p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
         p.add_argument("--seed", type=int, default=0)
@@ -132,8 +176,10 @@ def main():
             p.add_argument("--n", type=int, default=200)
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
             p.add_argument("--json")
+        if name == "hypotheses":
+            p.add_argument("--images", help="folder for the first and last camera images of each rollout")
     args = ap.parse_args()
-    {"reach": reach, "doomed": doomed, "tube": tube}[args.what](args)
+    {"reach": reach, "doomed": doomed, "tube": tube, "hypotheses": hypotheses}[args.what](args)
 
 
 if __name__ == "__main__":

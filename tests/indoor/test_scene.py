@@ -103,3 +103,24 @@ def test_every_face_of_a_box_is_seen_from_outside(tmp_path, sensor):
             assert abs(box.layout.signed_distance(p[None, :2])[0]) < 0.01, (k, p)
     finally:
         box.close()
+
+
+def test_show_glass_draws_the_clear_panes(sensor):
+    """The glass ablation: by default the camera looks through the closed glass door at x = 9 into the
+    office; with show_glass the pane stops the view at the partition (y = 7.6)."""
+    from visreach.plugins.sensors.sapien_indoor import IndoorSensor, IndoorSensorConfig
+
+    config = IndoorSensorConfig.model_validate(
+        {"layout": "layouts/office.yaml", "camera": {"width": 64, "height": 64}, "show_glass": True},
+        context={"spec_dir": SPECS})
+    shown = IndoorSensor(config, make_system())
+    try:
+        pose = (9.0, 6.85, math.pi / 2)
+        clear, _ = sensor.scene.points(*pose)
+        pane, hit = shown.scene.points(*pose)
+        row = 8  # near the top of the image: a ray that leaves the floor beyond the partition
+        assert clear[row, 32, 1] > 8.0  # through the glass, the office
+        assert hit[row, 32] and abs(pane[row, 32, 1] - 7.6) < 0.1  # the pane
+        assert not np.array_equal(sensor.observe(np.array([pose])), shown.observe(np.array([pose])))
+    finally:
+        shown.close()

@@ -50,3 +50,7 @@ class IndoorSensorConfig(_Strict):
         default_factory=dict,
         description="override the colour (linear RGB) of layout materials by name, e.g. {accent: [0.8, 0.8, 0.75]}",
     )
+    show_glass: bool = Field(
+        False, description="draw the clear glass panes as opaque boxes of the `glass` material (an ablation: "
+        "a visible pane instead of the floor seen through it)",
+    )

@@ -70,7 +70,7 @@ class IndoorScene:
             body.attach(quad(x0, x1, y0, y1, 0.0005 * i, self._tiles[f.material], mat))
         by_material: dict[str, list[Box]] = {}
         for b in self.layout.parts:
-            if b.visible:
+            if b.visible or (self.config.show_glass and b.kind == "glass"):
                 by_material.setdefault(b.material, []).append(b)
         for name, boxes in by_material.items():
             mat = self._material(name)
