@@ -27,6 +27,8 @@ def validate(spec, overrides, quiet):
     click.echo(f"{spec}: valid. {loaded.name}: {base.spec.analysis.type} on a {shape} grid over "
                f"({', '.join(base.grid.names)}), horizon {base.spec.analysis.horizon:g}; "
                f"variants: {', '.join(loaded.variants)}")
+    for note in dict.fromkeys(n for v in loaded.variants.values() for n in v.notes):
+        click.echo(f"note: {note}")
 
 
 @click.command()

@@ -76,6 +76,12 @@ class Sensor(Plugin):
         or () when the observation has no such pose (the default); the report draws rollouts on x-y."""
         return ()
 
+    @classmethod
+    def observation_shape(cls, config: BaseModel, system: "System") -> tuple[tuple[int, ...], str] | None:
+        """(shape of one observation, its numpy dtype) with this config, for `validate`'s dummy
+        observation; default: None, not declared."""
+        return None
+
     def observe(self, states: np.ndarray) -> np.ndarray:
         """states [B, k] over `system.depends_on` -> observations [B, ...]; deterministic."""
         raise NotImplementedError
@@ -100,6 +106,12 @@ class Policy(Plugin):
         """{diagnostic: state} for the diagnostics that estimate a state with this config (the
         report maps their error); default: none."""
         return {}
+
+    @classmethod
+    def check_observation(cls, config: BaseModel, system: "System", shape: tuple[int, ...], dtype: str) -> str | None:
+        """Run one dummy observation of the sensor's `shape` and `dtype` through the policy, where that
+        runs no untrusted code; UserError on a mismatch, or a note saying why it cannot; default: None."""
+        return None
 
     def encode(self, observations: np.ndarray) -> np.ndarray:
         """observations [B, ...] -> features [B, ...], computed once per rendered image; default: as is.

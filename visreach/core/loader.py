@@ -65,6 +65,7 @@ class Variant:
     policy: PluginChoice
     solver: PluginChoice
     set_sources: tuple[PluginChoice, ...] = ()  # one per obstacle set given by a set source, in order
+    notes: tuple[str, ...] = ()  # what validate could not check, said once the spec is valid
 
     @property
     def plugins(self) -> dict[str, PluginChoice]:
@@ -347,8 +348,25 @@ def _check_variant(name, data, prefix, override, spec_dir, registry, out: _Colle
     checks.check_slices(spec, grid, where, out)
     if len(out.issues) > before or None in choices.values() or None in sources:
         return None
+    note = _check_observation(choices["sensors"], choices["policies"], system, where, out)
+    if len(out.issues) > before:
+        return None
     return Variant(name, spec, system, grid, sample_grid, choices["dynamics"], choices["sensors"],
-                   choices["policies"], choices["solvers"], tuple(sources))
+                   choices["policies"], choices["solvers"], tuple(sources), notes=(note,) if note else ())
+
+
+def _check_observation(sensor: PluginChoice, policy: PluginChoice, system: System, where, out: _Collector) -> str | None:
+    """One dummy observation of the sensor's declared shape through the policy (where the policy can
+    do that without running untrusted code); a mismatch is an issue at policy.config."""
+    declared = sensor.registration.cls.observation_shape(sensor.config, system)
+    if declared is None:
+        return None
+    try:
+        return policy.registration.cls.check_observation(policy.config, system, *declared)
+    except UserError as exc:
+        loc, message = _check_place(str(exc), ("policy", "config"), policy.registration.cls.Config)
+        out.add(where(loc), message)
+        return None
 
 
 def _plugin_refs(spec: Spec | None, data: dict, dyn_ref: PluginRef) -> dict:

@@ -11,6 +11,10 @@ from ...core.hookspecs import hookimpl
 class StateSensor(Sensor):
     name = "state"
 
+    @classmethod
+    def observation_shape(cls, config, system):
+        return (len(system.depends_on or system.states),), "float64"
+
     def observe(self, states: np.ndarray) -> np.ndarray:
         return np.array(states, dtype=np.float64, copy=True)
 

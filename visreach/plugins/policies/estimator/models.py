@@ -134,7 +134,11 @@ class OnnxNetwork:
         import torch
 
         array = np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float32)
-        return torch.from_numpy(np.asarray(self.session.run(None, {self.input: array})[0]))
+        try:
+            out = self.session.run(None, {self.input: array})[0]
+        except Exception as exc:  # onnxruntime's errors span lines; the policy names the last one
+            raise RuntimeError(" ".join(str(exc).split())) from None
+        return torch.from_numpy(np.asarray(out))
 
     def to(self, _device):
         return self

@@ -19,7 +19,7 @@ from visreach.core.errors import UserError
 from visreach.core.expr import BatchFunction
 
 from .models import device as _device
-from .preprocess import Crop
+from .pipeline import Crop, ImagePipeline, valid_crop
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
@@ -43,14 +43,7 @@ class EstimatorConfig(BaseModel):
     @field_validator("crop")
     @classmethod
     def _crop_box(cls, crop):
-        if crop is not None:
-            left, top, right, bottom = crop
-            if min(crop) < 0 or right <= left or bottom <= top:
-                raise ValueError(
-                    f"a crop box is (left, top, right, bottom) in pixels with 0 <= left < right and "
-                    f"0 <= top < bottom, got {list(crop)}"
-                )
-        return crop
+        return valid_crop(crop)
 
 
 class EstimatorPolicy(Policy):
@@ -117,8 +110,21 @@ class EstimatorPolicy(Policy):
                 )
             if e in system.parameters:
                 raise UserError(f"{where}: the estimate {e!r} has the name of a parameter")
-        if cls.preprocess_of(config) == "none" and config.crop is not None:
+        preprocess = cls.preprocess_of(config)
+        if preprocess == "none" and config.crop is not None:
             raise UserError("policy.config.crop: crop needs an image preprocessing (image or tiny-taxinet), not 'none'")
+        if isinstance(preprocess, ImagePipeline) and config.crop is not None:
+            raise UserError("policy.config.crop: with a declared preprocessing, give the crop inside it "
+                            "(policy.config.preprocess.crop)")
+        unmapped = [e for e in cls.state_estimates(config) if e not in estimates]
+        if unmapped:
+            raise UserError(f"policy.config.state_estimates: {', '.join(map(repr, unmapped))} "
+                            f"{'is not an estimate' if len(unmapped) == 1 else 'are not estimates'} "
+                            f"(estimates: {', '.join(estimates)})")
+        for e, state in cls.state_estimates(config).items():
+            if state not in system.states:
+                raise UserError(f"policy.config.state_estimates.{e}: {state!r} is not a state "
+                                f"(states: {', '.join(system.states)})")
         unknown = [c for c in law if c not in system.controls]
         if unknown:
             raise UserError(
@@ -146,12 +152,34 @@ class EstimatorPolicy(Policy):
         _device(config.device)
         cls.check_network(config, system)
 
+    @classmethod
+    def runs_no_code(cls, config, system: System) -> bool:
+        """Whether loading and running the network runs nothing from its file but tensors and a graph
+        of operators (a state_dict for a built-in architecture, ONNX): then `validate` runs it."""
+        return True
+
+    @classmethod
+    def check_observation(cls, config, system: System, shape: tuple[int, ...], dtype: str) -> str | None:
+        observation = f"[{', '.join(map(str, shape))}] {dtype}"
+        if not cls.runs_no_code(config, system):
+            return (f"{cls.name}: validate did not run the network on a dummy observation of the sensor's shape "
+                    f"{observation}: its file can carry code (TorchScript or an exported program), so only verify "
+                    "loads it; export the network to ONNX to have validate check its input shape")
+        policy = cls(config, system)
+        try:
+            policy.encode(np.zeros((1, *shape), dtype=dtype))
+        except UserError as exc:
+            raise UserError(f"a dummy observation of the sensor's shape {observation}: {exc}") from None
+        finally:
+            policy.close()
+        return None
+
     # -- building ------------------------------------------------------------------------------
 
     def __init__(self, config, system: System):
         import torch
 
-        from .preprocess import PREPROCESSORS
+        from .preprocess import describe, preprocessor
 
         super().__init__(config, system)
         self.law = self.compile(config, system)
@@ -164,8 +192,8 @@ class EstimatorPolicy(Policy):
             self.network.eval()
         except NotImplementedError:  # exported programs' modules have no train/eval modes
             pass
-        self.preprocess_name = self.preprocess_of(config)
-        self.preprocess = PREPROCESSORS[self.preprocess_name]
+        self.preprocess_name = describe(self.preprocess_of(config))
+        self.preprocess = preprocessor(self.preprocess_of(config))
         self.crop = tuple(config.crop) if config.crop is not None else None
         self.estimates = self.estimates_of(config)
         # The estimate names are this policy's diagnostics (the instance's; see diagnostics_for).
@@ -193,9 +221,12 @@ class EstimatorPolicy(Policy):
                 y = self.network(x)
             except Exception as exc:
                 first = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+                takes = getattr(self.network, "input_shape", None)
                 raise UserError(
                     f"{self.name}: the network from {self.source} failed on input of shape "
-                    f"{list(x.shape)} ({self.preprocess_name} preprocessing): {first}"
+                    f"{list(x.shape)} ({self.preprocess_name} preprocessing)"
+                    + (f"; it takes [{', '.join('B' if d is None else str(d) for d in takes)}]" if takes else "")
+                    + f": {first}"
                 ) from None
             if isinstance(y, (tuple, list)) and len(y) == 1:
                 y = y[0]

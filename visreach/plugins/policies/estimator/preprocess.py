@@ -3,7 +3,7 @@ tensor a network takes."""
 
 from __future__ import annotations
 
-from typing import Callable, Literal
+from typing import Callable
 
 import numpy as np
 import torch
@@ -11,7 +11,7 @@ import torch.nn.functional as F
 
 from visreach.core.errors import UserError
 
-Crop = tuple[int, int, int, int]
+from .pipeline import Crop, ImagePipeline, PreprocessName, check_crop  # noqa: F401  (PreprocessName: its names)
 
 
 def as_images(observations: np.ndarray | torch.Tensor, what: str) -> torch.Tensor:
@@ -31,15 +31,6 @@ def check_image_shape(shape: tuple[int, ...], what: str) -> None:
     if len(shape) != 4 or shape[-1] not in (1, 3, 4):
         raise UserError(
             f"{what}: expected images [B, H, W, 3] (or 1 or 4 channels), got an array of shape {tuple(shape)}"
-        )
-
-
-def check_crop(crop: Crop, w: int, h: int) -> None:
-    left, top, right, bottom = crop
-    if not (0 <= left < right <= w and 0 <= top < bottom <= h):
-        raise UserError(
-            f"policy.config.crop: the crop box (left, top, right, bottom) = {tuple(crop)} does not fit in "
-            f"the {w}x{h} (width x height) image of the sensor"
         )
 
 
@@ -87,4 +78,14 @@ PREPROCESSORS: dict[str, Preprocess] = {
     # TinyTaxiNet: grayscale, crop, 256x128, 16x16 blocks -> mean of 16 brightest, mean 0.5 -> [B, 128]
     "tiny-taxinet": _tiny_taxinet,
 }
-PreprocessName = Literal["none", "image", "tiny-taxinet"]
+
+
+def preprocessor(spec: "str | ImagePipeline") -> Preprocess:
+    """The function for a built-in preprocessing's name, or for a declared pipeline."""
+    if isinstance(spec, ImagePipeline):
+        return lambda observations, crop, what: spec(observations, what)
+    return PREPROCESSORS[spec]
+
+
+def describe(spec: "str | ImagePipeline") -> str:
+    return "declared" if isinstance(spec, ImagePipeline) else spec

@@ -7,11 +7,10 @@ from __future__ import annotations
 from pydantic import Field
 
 from visreach.core.contracts import System
-from visreach.core.errors import UserError
 
 from .models import load_model, model_format, resolve_path
 from .policy import EstimatorConfig, EstimatorPolicy
-from .preprocess import PreprocessName
+from .pipeline import ImagePipeline, PreprocessName
 
 
 class TorchEstimatorConfig(EstimatorConfig):
@@ -21,10 +20,11 @@ class TorchEstimatorConfig(EstimatorConfig):
         "torch.export.save, with a dynamic batch dimension) or a TorchScript file (torch.jit.save); "
         "relative to the spec's folder",
     )
-    preprocess: PreprocessName = Field(
+    preprocess: PreprocessName | ImagePipeline = Field(
         "none",
-        description="built-in preprocessing of the observation: none (float32 as is), image "
-        "([B,H,W,C] -> [B,C,H,W] in 0..1), tiny-taxinet ([B,128] TinyTaxiNet features)",
+        description="the observation's preprocessing: a built-in one by name, none (float32 as is), image "
+        "([B,H,W,C] -> [B,C,H,W] in 0..1) or tiny-taxinet ([B,128] TinyTaxiNet features); or declared "
+        "steps {crop, resize, grayscale, channels, scale, mean, std, layout} (docs/byo-network.md)",
     )
     estimates: list[str] = Field(..., min_length=1, description="names of the network's outputs, in order")
     law: dict[str, str | float] = Field(
@@ -37,7 +37,8 @@ class TorchEstimatorConfig(EstimatorConfig):
 
 
 class TorchEstimatorPolicy(EstimatorPolicy):
-    """A user's TorchScript network estimates named quantities; a spec-expression law gives the controls."""
+    """A user's network (ONNX, .pt2 or TorchScript) estimates named quantities; a spec-expression law
+    gives the controls."""
 
     name = "torch-estimator"
     Config = TorchEstimatorConfig
@@ -45,15 +46,6 @@ class TorchEstimatorPolicy(EstimatorPolicy):
     @classmethod
     def state_estimates(cls, config: TorchEstimatorConfig) -> dict[str, str]:
         return dict(config.state_estimates)
-
-    @classmethod
-    def check(cls, config: TorchEstimatorConfig, system: System) -> None:
-        for estimate, state in config.state_estimates.items():
-            if estimate not in config.estimates:
-                raise UserError(f"state_estimates: {estimate!r} is not one of the estimates {list(config.estimates)}")
-            if state not in system.states:
-                raise UserError(f"state_estimates.{estimate}: {state!r} is not a state ({', '.join(system.states)})")
-        super().check(config, system)
 
     @classmethod
     def load_network(cls, config: TorchEstimatorConfig, system: System):
@@ -65,3 +57,7 @@ class TorchEstimatorPolicy(EstimatorPolicy):
         # validate runs no code from the file: the format is checked (a .pt2 archive is inspected),
         # nothing is loaded
         model_format(resolve_path(config.model, system))
+
+    @classmethod
+    def runs_no_code(cls, config: TorchEstimatorConfig, system: System) -> bool:
+        return model_format(resolve_path(config.model, system)) == "onnx"

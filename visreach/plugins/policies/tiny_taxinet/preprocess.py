@@ -10,10 +10,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from visreach.plugins.policies.estimator.preprocess import Crop, check_crop, check_image_shape, resize
-
-# ITU-R 601-2 luma, as PIL's convert("L").
-LUMA = (0.299, 0.587, 0.114)
+from visreach.plugins.policies.estimator.pipeline import LUMA, Crop, check_crop
+from visreach.plugins.policies.estimator.preprocess import check_image_shape, resize
 
 SIZE = (256, 128)  # (width, height) after resizing
 BLOCK = 16  # block side, pixels

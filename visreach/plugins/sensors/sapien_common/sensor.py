@@ -14,12 +14,17 @@ from .pose import pose_columns, pose_of
 
 
 class SapienSensor(Sensor):
-    """Subclasses' configs have `pose` (PoseColumns) and `heading_unit`; they supply `build_scene`,
+    """Subclasses' configs have `pose` (PoseColumns), `heading_unit` and `camera` (width, height);
+    they supply `build_scene`,
     whose scene has `render(x, y, heading_rad)` and `close()`."""
 
     @classmethod
     def pose_states(cls, config) -> tuple[str, ...]:
         return config.pose.states
+
+    @classmethod
+    def observation_shape(cls, config, system: System):
+        return (config.camera.height, config.camera.width, 3), "uint8"
 
     @classmethod
     def check(cls, config, system: System) -> None:
