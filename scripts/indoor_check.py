@@ -5,6 +5,7 @@
     python scripts/indoor_check.py doomed [--set K=V ...]        # the doomed set on the spec's grid
     python scripts/indoor_check.py tube RUN [--n 200]            # tube vs rollouts, both variants
     python scripts/indoor_check.py hypotheses [--images DIR]     # the paper's three failure hypotheses
+    python scripts/indoor_check.py summary RUN --doomed M.npy    # failures of each variant, vision's outside the doomed set
 
 `tube` reads RUN/results.h5 of `visreach verify specs/waypoint-nav.yaml --out RUN`, picks seeded
 random grid nodes that are free and more than one cell from the tube's boundary (every neighbour
@@ -120,7 +121,7 @@ HYPOTHESES = {
     # the closed glass door at x = 9 in the partition y = 7.6: the floor behind it is seen through it
     "glass-door": ((9.0, 6.85, 1.5707963267948966, 0.3, 0.0), ["sensor.config.show_glass=true"]),
     # the recess by the shelf and cabinet against the dark east wall, facing that wall
-    "recess": ((15.1, 9.45, 0.0, 0.3, 0.0), ["sensor.config.materials.accent=[0.80, 0.78, 0.72]"]),
+    "recess": ((14.6, 9.3, 0.0, 0.3, 0.0), ["sensor.config.materials.accent=[0.80, 0.78, 0.72]"]),
     # past the chair by the square table (a chair's legs with floor between them), towards the goal
     "thin-obstacles": ((11.3, 12.3, -1.5707963267948966, 0.3, 0.0), ["sensor.config.materials.chair_red=[0.9, 0.9, 0.1]"]),
 }
@@ -158,10 +159,30 @@ def hypotheses(args):
         print("; ".join(row))
 
 
+def summary(args):
+    from visreach.analysis.data import from_h5
+
+    datas = from_h5(Path(args.run))
+    doomed = np.load(args.doomed) if args.doomed else None
+    cam, ideal = datas["nominal"], datas["ideal"]
+    free = cam.obstacle > 0
+    grid = cam.grid
+    iv, io = grid.axes[3].nearest(0.3), grid.axes[4].nearest(0.0)
+    for d in (cam, ideal):
+        print(f"{d.name}: fails on {d.tube.mean():.2%} of the grid, {d.tube[free].mean():.2%} of the free states, "
+              f"{d.tube[..., iv, io][free[..., iv, io]].mean():.2%} of those at v = 0.3, omega = 0")
+    vision = cam.tube & ~ideal.tube & free
+    print(f"vision-induced (camera fails, expert succeeds): {vision.sum():,} states, {vision[free].mean():.2%} of the free states")
+    if doomed is not None:
+        print(f"doomed (no control avoids the obstacles): {doomed[free].mean():.2%} of the free states; "
+              f"vision-induced inside it {(vision & doomed).sum():,}, outside it {(vision & ~doomed).sum():,}; "
+              f"expert failures outside it {(ideal.tube & free & ~doomed)[free].mean():.2%} of the free states")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
-    for name in ("reach", "doomed", "tube", "hypotheses"):
+    for name in ("reach", "doomed", "tube", "hypotheses", "summary"):
         p = sub.add_parser(name)
         p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
         p.add_argument("--seed", type=int, default=0)
@@ -176,10 +197,14 @@ def main():
             p.add_argument("--n", type=int, default=200)
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
             p.add_argument("--json")
+        if name == "summary":
+            p.add_argument("run")
+            p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
         if name == "hypotheses":
             p.add_argument("--images", help="folder for the first and last camera images of each rollout")
     args = ap.parse_args()
-    {"reach": reach, "doomed": doomed, "tube": tube, "hypotheses": hypotheses}[args.what](args)
+    {"reach": reach, "doomed": doomed, "tube": tube, "hypotheses": hypotheses,
+     "summary": summary}[args.what](args)
 
 
 if __name__ == "__main__":
