@@ -44,7 +44,7 @@ def verify(spec: LoadedSpec, out: str | Path, workers: int | None = None, varian
 
     out = Path(out)
     results = _solve(spec, out, workers, variants, reporter, log=log, executor=executor)
-    slice_figures(spec, results, out / "slices")
+    slice_figures(spec, results, out / "slices", log=log)
     if report:
         from .report.write import write_report
 

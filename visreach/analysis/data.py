@@ -18,6 +18,11 @@ from ..core.grid import Axis, Grid
 IDEAL = "ideal"
 
 
+def reference_of(loaded) -> str:
+    """The reference variant's name: the spec's report.reference, else the variant named "ideal"."""
+    return (loaded.base.spec.report.reference if loaded is not None else None) or IDEAL
+
+
 @dataclass
 class VariantData:
     name: str
@@ -69,9 +74,9 @@ def plugin_info(variant) -> dict:
             for k, c in variant.plugins.items()}
 
 
-def _axis_from(ds, name: str, meta=None) -> Axis:
-    nodes = np.asarray(ds[...], dtype=np.float64)
-    attrs = meta.attrs if meta is not None else ds.attrs
+def _axis_from(values: np.ndarray, attrs, name: str) -> Axis:
+    """An axis from its stored nodes; `attrs` (periodic, unit, label) are kept on the solve grid's dataset."""
+    nodes = np.asarray(values, dtype=np.float64)
     periodic = bool(attrs.get("periodic", False))
     unit, label = str(attrs.get("unit", "")), str(attrs.get("label", ""))
     if len(nodes) < 2:
@@ -103,26 +108,61 @@ def from_h5(path: Path, loaded=None) -> dict[str, VariantData]:
     except OSError as exc:
         raise UserError(f"{path}: not a readable results file ({exc})") from None
     with fh:
-        names = json.loads(fh.attrs.get("variants", "[]")) or list(fh.keys())
-        for name in names:
-            g = fh[name]
-            states = json.loads(g.attrs["states"])
-            grid = Grid(tuple(_axis_from(g[f"grid/{s}"], s) for s in states))
-            sample = Grid(tuple(_axis_from(g[f"sample_grid/{s}"], s, g[f"grid/{s}"]) for s in states))
-            diags = {k: np.asarray(g["diagnostics"][k][...]) for k in g.get("diagnostics", {})}
-            info = summary.get(name, {})
-            out[name] = VariantData(
-                name=name, grid=grid, sample_grid=sample, tube=np.asarray(g["tube"][...], bool),
-                value=np.asarray(g["value"][...]), target=np.asarray(g["target"][...], dtype=np.float64),
-                mode=str(g.attrs["mode"]), horizon=float(g.attrs["horizon"]), diagnostics=diags,
-                solver={"stop_reason": str(g.attrs["stop_reason"]), "time_reached": float(g.attrs["time_reached"]),
-                        "steps": int(g.attrs["steps"])},
-                timings=dict(info.get("timings_s", {})),
-                plugins={k: {kk: vv for kk, vv in p.items() if kk != "config"} for k, p in info.get("plugins", {}).items()},
-                variant=loaded.variants.get(name) if loaded is not None else None,
-                obstacle=np.asarray(g["obstacle"][...], dtype=np.float64) if "obstacle" in g else None,
-            )
+        try:
+            names = json.loads(fh.attrs.get("variants", "[]")) or list(fh.keys())
+            for name in names:
+                out[name] = _variant_from(fh, name, path, summary.get(name, {}), loaded)
+        except UserError:
+            raise
+        except (KeyError, OSError, ValueError, TypeError) as exc:  # damage that the dataset reads did not name
+            raise UserError(f"{path}: damaged results file ({type(exc).__name__}: {exc}); rerun "
+                            f"`visreach verify SPEC --out {path.parent}`") from None
     return out
+
+
+def _read(group, key: str, path: Path, dtype=None) -> np.ndarray:
+    """One dataset of a results file, or a user error naming the file and the dataset."""
+    where = f"{group.name.rstrip('/')}/{key}"
+    try:
+        ds = group[key]
+    except KeyError:
+        raise UserError(f"{path}: dataset {where} is missing; the file is damaged or was not written by "
+                        f"`visreach verify` (rerun it with --out {path.parent})") from None
+    try:
+        values = ds[...]
+    except OSError as exc:  # a corrupt chunk: "filter returned failure", "can't read data", ...
+        raise UserError(f"{path}: dataset {where} cannot be read ({exc}); the file is damaged, rerun "
+                        f"`visreach verify SPEC --out {path.parent}`") from None
+    return np.asarray(values, dtype=dtype)
+
+
+def _attr(group, key: str, path: Path):
+    try:
+        return group.attrs[key]
+    except KeyError:
+        raise UserError(f"{path}: attribute {key!r} of {group.name} is missing; the file is damaged or was not "
+                        f"written by `visreach verify`") from None
+
+
+def _variant_from(fh, name: str, path: Path, info: dict, loaded) -> VariantData:
+    if name not in fh:
+        raise UserError(f"{path}: group /{name} is missing (the file lists variant {name!r}); the file is damaged")
+    g = fh[name]
+    states = json.loads(_attr(g, "states", path))
+    grid = Grid(tuple(_axis_from(_read(g, f"grid/{s}", path), g[f"grid/{s}"].attrs, s) for s in states))
+    sample = Grid(tuple(_axis_from(_read(g, f"sample_grid/{s}", path), g[f"grid/{s}"].attrs, s) for s in states))
+    diags = {k: _read(g, f"diagnostics/{k}", path) for k in g.get("diagnostics", {})}
+    return VariantData(
+        name=name, grid=grid, sample_grid=sample, tube=_read(g, "tube", path, bool),
+        value=_read(g, "value", path), target=_read(g, "target", path, np.float64),
+        mode=str(_attr(g, "mode", path)), horizon=float(_attr(g, "horizon", path)), diagnostics=diags,
+        solver={"stop_reason": str(_attr(g, "stop_reason", path)), "time_reached": float(_attr(g, "time_reached", path)),
+                "steps": int(_attr(g, "steps", path))},
+        timings=dict(info.get("timings_s", {})),
+        plugins={k: {kk: vv for kk, vv in p.items() if kk != "config"} for k, p in info.get("plugins", {}).items()},
+        variant=loaded.variants.get(name) if loaded is not None else None,
+        obstacle=_read(g, "obstacle", path, np.float64) if "obstacle" in g else None,
+    )
 
 
 def estimate_map(data: VariantData) -> dict[str, str]:

@@ -1,6 +1,6 @@
 """The failure analysis behind the report: which states fail because of vision (actual tube minus
-the ideal one), where two variants differ, how those states group into failure modes, and what
-happens along a closed-loop trajectory from each mode's representative state.
+the reference one), where two variants differ, how those states group into failure modes, and what
+happens along closed-loop trajectories from each mode (confirm.py: which modes are findings).
 """
 
 from __future__ import annotations
@@ -11,10 +11,18 @@ import numpy as np
 
 from .data import IDEAL, VariantData
 from .modes import Mode, cluster_images, connected_modes, image_features, sample_cells
-from .trajectories import DEFAULT_DT, Trajectory, is_image, open_loop, simulate
+from .trajectories import Trajectory, is_image, open_loop
 
 MAX_MODES = 6
 IMAGE_SAMPLES = 96
+
+
+@dataclass(frozen=True)
+class ImageArrays:
+    scores: np.ndarray  # PCA scores of the sampled images
+    kmeans: np.ndarray  # k-means cluster of each
+    regions: np.ndarray  # connected region (mode id) of each
+    medoids: tuple  # the image nearest each cluster's centre
 
 
 @dataclass
@@ -30,23 +38,39 @@ class FailureSet:
     labels: np.ndarray | None = None
     regions_total: int = 0
     trajectories: dict[int, dict[str, Trajectory]] = field(default_factory=dict)  # mode id -> variant -> traj
-    images: dict | None = None  # image-based grouping
+    confirmations: dict = field(default_factory=dict)  # mode id -> confirm.Confirmation
+    images: dict | None = None  # image-based grouping: what report.json holds
+    image_arrays: ImageArrays | None = None  # and what its figure is drawn from
     note: str = ""
 
     @property
     def cells(self) -> int:
         return int(self.mask.sum())
 
+    def status(self, mode_id: int) -> str:
+        """confirmed / unconfirmed by rollout, or "not simulated"."""
+        c = self.confirmations.get(mode_id)
+        return c.status if c is not None else "not simulated"
+
+    @property
+    def findings(self) -> list[int]:
+        """The modes that are findings: vision-induced and confirmed by rollout."""
+        return [m.id for m in self.modes if self.kind == "vision" and self.status(m.id) == "confirmed"]
+
     def to_json(self) -> dict:
         out = {"key": self.key, "kind": self.kind, "in_tube_of": self.actual, "not_in_tube_of": self.reference,
                "title": self.title, "cells": self.cells, "fraction_of_grid": self.cells / self.mask.size,
-               "regions_total": self.regions_total, "modes": [], "note": self.note}
+               "regions_total": self.regions_total, "modes": [], "note": self.note, "findings": self.findings,
+               "unconfirmed": [m.id for m in self.modes if self.status(m.id) == "unconfirmed"]}
         for m in self.modes:
             j = m.to_json()
             j["trajectories"] = {v: t.to_json() for v, t in self.trajectories.get(m.id, {}).items()}
+            c = self.confirmations.get(m.id)
+            j["status"] = self.status(m.id)
+            j["confirmation"] = c.to_json() if c is not None else None
             out["modes"].append(j)
         if self.images is not None:
-            out["image_grouping"] = {k: v for k, v in self.images.items() if not k.startswith("_")}
+            out["image_grouping"] = dict(self.images)
         return out
 
 
@@ -58,30 +82,32 @@ def on_grid(data: VariantData, grid) -> np.ndarray:
     return value > 0 if data.mode == "brat" else value <= 0
 
 
-def failure_sets(datas: dict[str, VariantData]) -> tuple[list[FailureSet], list[str]]:
+def failure_sets(datas: dict[str, VariantData], reference: str | None = IDEAL) -> tuple[list[FailureSet], list[str]]:
+    """Vision-induced sets (each variant's tube minus the reference's) and, between every two other
+    variants, the states where one fails and the other does not."""
     notes = []
     sets = []
     names = list(datas)
-    actual = [n for n in names if n != IDEAL]
-    if IDEAL in datas:
-        ref = datas[IDEAL]
+    actual = [n for n in names if n != reference]
+    if reference in datas:
+        ref = datas[reference]
         for n in actual:
             d = datas[n]
             mask = d.tube & ~on_grid(ref, d.grid)
-            sets.append(FailureSet(f"vision:{n}", "vision", n, IDEAL,
-                                   f"Vision-induced failures of {n}: in the {n} tube, not in the ideal one", mask, d.grid))
+            sets.append(FailureSet(f"vision:{n}", "vision", n, reference,
+                                   f"Vision-induced failures of {n}: in the {n} tube, not in the {reference} one",
+                                   mask, d.grid))
     else:
-        notes.append("No variant is named 'ideal', so vision-induced failures (actual tube minus the ideal "
-                     "tube) are not computed; add an 'ideal' variant with a state sensor to get them.")
+        notes.append(f"No reference variant (report.reference: {reference!r} is not among the variants "
+                     f"{', '.join(names)}), so vision-induced failures (actual tube minus the reference tube) are "
+                     "not computed; add a variant with a state sensor and name it there.")
     for i, a in enumerate(actual):
         for b in actual[i + 1:]:
-            da, db = datas[a], datas[b]
             for x, y in ((a, b), (b, a)):
                 dx = datas[x]
                 mask = dx.tube & ~on_grid(datas[y], dx.grid)
                 sets.append(FailureSet(f"diff:{x}-{y}", "difference", x, y,
                                        f"States that fail with {x} but not with {y}", mask, dx.grid))
-            del da, db
     return sets, notes
 
 
@@ -116,26 +142,6 @@ class Loops:
         for loop, _ in self.loops.values():
             loop.close()
         self.loops.clear()
-
-
-def simulate_representatives(sets: list[FailureSet], datas: dict, loops: Loops, dt: float = DEFAULT_DT,
-                             log=print, advance=lambda n: None) -> None:
-    """From each mode's representative: the closed loop of the variant that fails there and of the
-    one that does not (the reference), batched per variant."""
-    wanted: dict[str, list[tuple[FailureSet, Mode]]] = {}
-    for fs in sets:
-        for m in fs.modes:
-            for v in (fs.actual, fs.reference):
-                if datas[v].variant is not None:
-                    wanted.setdefault(v, []).append((fs, m))
-    for v, items in wanted.items():
-        variant = datas[v].variant
-        x0 = np.array([[m.representative[s] for s in variant.system.states] for _, m in items])
-        log(f"report: simulating {len(x0)} trajectories with the {v} closed loop (real sensor and policy)")
-        trajs = simulate(variant, x0, dt=dt, loop=loops.get(v))
-        for (fs, m), t in zip(items, trajs):
-            fs.trajectories.setdefault(m.id, {})[v] = t
-        advance(1)
 
 
 def image_grouping(fs: FailureSet, data: VariantData, loops: Loops, n: int = IMAGE_SAMPLES, seed: int = 0) -> None:
@@ -187,8 +193,8 @@ def image_grouping(fs: FailureSet, data: VariantData, loops: Loops, n: int = IMA
         "silhouette_by_k": {str(k): _f(v) for k, v in res["tried"].items()},
         "pca_explained": [float(x) for x in res["explained"][:4]],
         "separates_better": better, "clusters": clusters,
-        "_scores": res["scores"], "_labels": res["labels"], "_regions": region, "_medoids": medoids,
     }
+    fs.image_arrays = ImageArrays(res["scores"], res["labels"], region, tuple(medoids))
 
 
 def _f(x) -> float | None:

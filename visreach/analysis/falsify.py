@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.errors import UserError
 from .failures import failure_sets, find_modes
-from .data import from_h5
+from .data import from_h5, reference_of
 from .trajectories import DEFAULT_DT, open_loop
 
 
@@ -36,7 +36,7 @@ def falsify(loaded, variant_name: str, budget: int, seed: int = 0, dt: float = D
     mode_labels = {}
     if run is not None:
         datas = from_h5(run, loaded)
-        sets, _ = failure_sets(datas)
+        sets, _ = failure_sets(datas, reference_of(loaded))
         for fs in sets:
             if fs.actual != variant_name:
                 continue

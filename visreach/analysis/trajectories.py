@@ -40,9 +40,22 @@ class Trajectory:
             return len(self.times) - 1
         return int(np.searchsorted(self.times, self.failure_time - 1e-9))
 
+    @property
+    def timed_out(self) -> bool:
+        """Failed without entering the failure set or an obstacle: a brat run that never reached its goal."""
+        return bool(self.failed) and self.failure_time is None
+
+    def outcome(self, long: bool = False) -> str:
+        """How the rollout ended, in words; a brat run that times out has no failure time."""
+        if self.timed_out:
+            return f"does not reach the goal within {self.times[-1]:.1f} s"
+        if self.failed:
+            return f"fails at t={self.failure_time:.1f} s"
+        return "stays safe" if long else "safe"
+
     def to_json(self, points: bool = False) -> dict:
         out = {"variant": self.variant, "x0": self.x0, "failed": bool(self.failed),
-               "failure_time_s": self.failure_time, "end_state": self.end, "renders": self.renders,
+               "failure_time_s": self.failure_time, "timed_out": self.timed_out, "end_state": self.end, "renders": self.renders,
                "wall_s": round(self.wall_s, 3)}
         if points:
             out["times"] = self.times.tolist()

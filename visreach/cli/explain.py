@@ -50,7 +50,7 @@ def _mode_id(text: str | None) -> int | None:
 @quiet_option
 def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_renders, max_seconds, seed, rebuild, overrides, quiet):
     """Which image region causes each failure mode: occlusion maps, then masked re-simulation."""
-    from ..analysis.data import from_h5
+    from ..analysis.data import from_h5, reference_of
     from ..analysis.explanation import Options, explain_mode
     from ..analysis.failures import failure_sets, find_modes
     from ..analysis.trajectories import open_loop
@@ -68,7 +68,7 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
         raise UserError("--fill-from: only with --fill reference")
     wanted = _mode_id(mode)
     datas = from_h5(run_dir, loaded)
-    sets, notes = failure_sets(datas)
+    sets, notes = failure_sets(datas, reference_of(loaded))
     sets = [fs for fs in sets if fs.kind == "vision" and (variant is None or fs.actual == variant)]
     if not sets:
         raise UserError(" ".join(notes) or f"{run_dir}: no vision-induced failures of {variant or 'any variant'} "

@@ -119,12 +119,20 @@ class AnalysisSpec(Model):
         return value
 
 
+class AgreementSpec(Model):
+    states: int = Field(16, ge=0, le=10_000, description="Grid states (more than one cell from the tube's boundary) "
+                        "rolled out with the real sensor and policy per variant to measure the tube's agreement; 0 turns it off.")
+    seed: int = Field(0, ge=0, description="Seed of the sample of states.")
+
+
 class ReportSpec(Model):
     slices: list[SliceSpec] = Field(default_factory=list, description="Planes on which to draw the tube.")
     reference: str | None = Field(
         None, description="The variant that sees the true state (the reference controller): vision-induced "
         "failures are the other variants' tubes minus its tube. Default: the variant named ideal, if there is one.",
     )
+    agreement: AgreementSpec = Field(default_factory=AgreementSpec,
+                                     description="The tube's agreement with real-sensor rollouts from a seeded sample of states.")
 
 
 class Spec(Model):

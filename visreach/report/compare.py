@@ -45,7 +45,8 @@ def parse_slice(text: str, grid) -> tuple[tuple[str, str], dict]:
 
 def compare_runs(run_a: Path, run_b: Path, out: Path, variant_a: str | None = None, variant_b: str | None = None,
                  slices: list[str] = (), log=print) -> dict:
-    from .write import _atomic_write, _plain, default_slices
+    from .context import default_slices
+    from .files import atomic_write, plain
 
     da_all, db_all = from_h5(run_a), from_h5(run_b)
     a, b = pick(da_all, variant_a, run_a), pick(db_all, variant_b, run_b)
@@ -90,9 +91,9 @@ def compare_runs(run_a: Path, run_b: Path, out: Path, variant_a: str | None = No
             entry["figure"] = f"{fname}.png"
         result["differences"][key] = entry
     for name, data in figures.items():
-        _atomic_write(out / f"{name}.png", data)
-    _atomic_write(out / "compare.json", json.dumps(_plain(result), indent=2) + "\n")
-    _atomic_write(out / "compare.html", _html(result, figures, grid))
+        atomic_write(out / f"{name}.png", data)
+    atomic_write(out / "compare.json", json.dumps(plain(result), indent=2) + "\n")
+    atomic_write(out / "compare.html", _html(result, figures, grid))
     log(f"compare: {label_a} {result['a']['tube_cells']} cells, {label_b} {result['b']['tube_cells_on_a_grid']}; "
         f"only {label_a}: {result['only_a']}, only {label_b}: {result['only_b']}; written to {out}/compare.html")
     return result

@@ -1,4 +1,5 @@
-"""Tube slices: each named plane of the grid, every variant overlaid, in the spec's units."""
+"""Tube slices: each named plane of the grid, every variant overlaid, in the spec's units
+(DIR/slices/*.png, written by `verify`; drawn by plots.tube_slice like the report's)."""
 
 from __future__ import annotations
 
@@ -30,53 +31,27 @@ def slice_of(values: np.ndarray, grid, axes: tuple[str, str], at: dict[str, floa
     return plane if kept == list(axes) else plane.T
 
 
-def slice_figures(loaded, results: list, folder: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
+def slice_figures(loaded, results: list, folder: Path, log=print) -> list[Path]:
+    """One PNG per slice of the spec under `folder`, drawn as the report draws its slices (same
+    colours); a slice that cannot be drawn is logged and skipped, never costing the others or the run."""
+    from ..analysis.data import from_results, reference_of
+    from . import plots
+    from .files import atomic_write
 
     if not results:
         return []
     folder.mkdir(parents=True, exist_ok=True)
-    spec = loaded.base.spec
-    slices = spec.report.slices or [_default_slice(results[0].variant.grid)]
+    datas = from_results(results)
+    styles = plots.variant_styles(list(datas), reference_of(loaded))
     written = []
-    for sl in slices:
-        fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=110)
-        handles = []
-        first = results[0]
-        grid = first.variant.grid
-        xa, ya = grid.axis(sl.axes[0]), grid.axis(sl.axes[1])
-        X, Y = np.meshgrid(xa.nodes, ya.nodes, indexing="ij")
-        target = slice_of(first.target, grid, sl.axes, sl.at)
-        ax.contourf(X, Y, target, levels=[target.min() - 1, 0], colors=["#bbbbbb"], alpha=0.6)
-        handles.append(Patch(facecolor="#bbbbbb", alpha=0.6, label="failure set" if first.variant.spec.analysis.type != "brat" else "goal"))
-        for i, r in enumerate(results):
-            g = r.variant.grid
-            mask = slice_of(r.failing.astype(float), g, sl.axes, sl.at)
-            colour = PALETTE[i % len(PALETTE)]
-            gx, gy = np.meshgrid(g.axis(sl.axes[0]).nodes, g.axis(sl.axes[1]).nodes, indexing="ij")
-            if mask.any():
-                ax.contourf(gx, gy, mask, levels=[0.5, 1.5], colors=[colour], alpha=0.25 if i == 0 else 0.0,
-                            hatches=[HATCHES[i % len(HATCHES)]])
-                ax.contour(gx, gy, mask, levels=[0.5], colors=[colour], linewidths=1.6)
-            handles.append(Patch(facecolor=colour, alpha=0.35, hatch=HATCHES[i % len(HATCHES)], edgecolor=colour,
-                                 label=f"{r.variant.name} tube ({r.volume_fraction:.1%} of grid)"))
-        at_text = ", ".join(f"{n} = {v:g} {grid.axis(n).unit}".strip() for n, v in sl.at.items())
-        ax.set_title(f"{spec.name}: failing states" + (f" at {at_text}" if at_text else ""))
-        ax.set_xlabel(axis_label(xa))
-        ax.set_ylabel(axis_label(ya))
-        ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
-        fig.tight_layout()
+    for sl in loaded.base.spec.report.slices or [_default_slice(results[0].variant.grid)]:
         name = f"{sl.axes[0]}-{sl.axes[1]}" + "".join(f"_{n}{v:g}" for n, v in sl.at.items())
-        path = folder / f"{name}.png"
-        tmp = path.with_name(f".{path.name}.tmp.png")
-        fig.savefig(tmp)
-        plt.close(fig)
-        tmp.replace(path)
-        written.append(path)
+        try:
+            png = plots.tube_slice(datas, tuple(sl.axes), dict(sl.at), f"{loaded.name}: failing states", None, styles)
+            atomic_write(folder / f"{name}.png", png)
+            written.append(folder / f"{name}.png")
+        except Exception as exc:  # a figure's failure must not take the run down; say so instead
+            log(f"slices: {name}.png could not be drawn ({type(exc).__name__}: {exc})")
     return written
 
 

@@ -1,7 +1,7 @@
 """The report's figures, each returned as PNG bytes (the HTML embeds them; write.py also saves them).
 
-Colours: Okabe-Ito (figures.PALETTE), safe for the common colour-vision deficiencies; the ideal
-variant is grey and shaded, every other variant outlined and hatched in its own colour.
+Colours: Okabe-Ito (figures.PALETTE), safe for the common colour-vision deficiencies; the reference
+variant (report.reference) is grey and shaded, every other variant outlined and hatched in its own colour.
 """
 
 from __future__ import annotations
@@ -34,13 +34,15 @@ def png(fig) -> bytes:
     return buf.getvalue()
 
 
-def variant_styles(names: list[str]) -> dict[str, dict]:
+def variant_styles(names: list[str], reference: str | None = "ideal") -> dict[str, dict]:
+    """The reference variant grey and shaded underneath; every other one in its own colour and hatch."""
     out, i = {}, 0
     for n in names:
-        if n == "ideal":
-            out[n] = {"colour": IDEAL_GREY, "hatch": None, "fill": 0.45}
+        if n == reference:
+            out[n] = {"colour": IDEAL_GREY, "hatch": None, "fill": 0.45, "reference": True}
         else:
-            out[n] = {"colour": COLOURS[i % len(COLOURS)], "hatch": HATCHES[1 + i % (len(HATCHES) - 1)], "fill": 0.12}
+            out[n] = {"colour": COLOURS[i % len(COLOURS)], "hatch": HATCHES[1 + i % (len(HATCHES) - 1)], "fill": 0.12,
+                      "reference": False}
             i += 1
     return out
 
@@ -85,7 +87,7 @@ def tube_slice(datas: dict, axes: tuple[str, str], at: dict, title: str, markers
         if (obst <= 0).any():
             ax.contourf(X, Y, (obst <= 0).astype(float), levels=[0.5, 1.5], colors=["#4d4d4d"])
             handles.append(Patch(facecolor="#4d4d4d", label="obstacles"))
-    order = sorted(datas, key=lambda n: n != "ideal")  # ideal underneath
+    order = sorted(datas, key=lambda n: not styles[n]["reference"])  # the reference underneath
     for name in order:
         d, st = datas[name], styles[name]
         g = d.grid
@@ -101,7 +103,7 @@ def tube_slice(datas: dict, axes: tuple[str, str], at: dict, title: str, markers
                         coll.set_linewidth(0.0)
                     except AttributeError:
                         pass
-            ax.contour(gx, gy, mask, levels=[0.5], colors=[st["colour"]], linewidths=1.8 if name != "ideal" else 1.0)
+            ax.contour(gx, gy, mask, levels=[0.5], colors=[st["colour"]], linewidths=1.0 if st["reference"] else 1.8)
         handles.append(Patch(facecolor=st["colour"], alpha=max(st["fill"], 0.3), hatch=st["hatch"], edgecolor=st["colour"],
                              label=f"{name} tube ({d.volume_fraction:.1%} of grid)"))
     for state, label, colour in markers or []:
@@ -262,8 +264,7 @@ def topdown(grid, axes: tuple[str, str], trajectories: list[tuple[str, object, s
         ax.plot(xs, ys, color=colour, ls=ls, lw=2.0, zorder=3)
         ax.plot(xs[0], ys[0], marker="o", color=colour, mec="black", ms=7, zorder=4)
         ax.plot(xs[-1], ys[-1], marker="X" if t.failed else "s", color=colour, mec="black", ms=9, zorder=4)
-        outcome = f"fails at t={t.failure_time:.1f} s" if t.failed else "safe"
-        handles.append(Line2D([], [], color=colour, ls=ls, lw=2, label=f"{label}: {outcome}"))
+        handles.append(Line2D([], [], color=colour, ls=ls, lw=2, label=f"{label}: {t.outcome()}"))
     handles.append(Line2D([], [], marker="o", ls="", color="grey", mec="black", label="start"))
     handles.append(Line2D([], [], marker="X", ls="", color="grey", mec="black", ms=8, label="failure"))
     ax.set_xlim(xa.lo, xa.nodes[-1])
