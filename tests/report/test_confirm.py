@@ -70,15 +70,15 @@ def test_agreement_sample_and_rate(weak_run):
     assert set(report["agreement"]) == {"nominal", "ideal"}
     for name, a in report["agreement"].items():
         assert a["states"] == loaded.base.spec.report.agreement.states == a["in_tube"] + a["outside_tube"]
-        assert a["in_tube"] == a["outside_tube"] == 8  # half and half when both sides have room
+        assert a["in_tube"] == a["outside_tube"] == 4  # half and half when both sides have room
         assert a["rate"] == (a["agree_in_tube"] + a["agree_outside_tube"]) / a["states"]
         assert len(a["disagreements"]) == a["states"] - a["agree_in_tube"] - a["agree_outside_tube"]
         d = datas[name]
-        idx, in_tube = sample_states(d, 16, a["seed"])
+        idx, in_tube = sample_states(d, a["states"], a["seed"])
         dist = np.where(d.tube, interior_distance(d.tube, d.grid.periodic), interior_distance(~d.tube, d.grid.periodic))
         cells = tuple(idx.T)
         assert (dist[cells] > MARGIN).all() and (d.target[cells] > 0).all() and (d.tube[cells] == in_tube).all()
-        other, _ = sample_states(d, 16, a["seed"] + 1)
+        other, _ = sample_states(d, a["states"], a["seed"] + 1)
         assert not np.array_equal(np.sort(idx, axis=0), np.sort(other, axis=0))
     assert "Agreement of the tube with real-sensor rollouts" in (out / "report.html").read_text()
 

@@ -41,7 +41,7 @@ variants:
   other:
     analysis: {type: brat, horizon: 8.0}
     failure: null
-    goal: py >= 160
+    goal: py >= 240
     obstacles: abs(px) >= 10
 """
 NO_PLANE = BASE.replace("name: taxinet-ideal", "name: no-plane").replace("failure: abs(px) >= 10", "failure: py >= 240") + """

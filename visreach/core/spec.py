@@ -120,7 +120,7 @@ class AnalysisSpec(Model):
 
 
 class AgreementSpec(Model):
-    states: int = Field(16, ge=0, le=10_000, description="Grid states (more than one cell from the tube's boundary) "
+    states: int = Field(8, ge=0, le=10_000, description="Grid states (more than one cell from the tube's boundary) "
                         "rolled out with the real sensor and policy per variant to measure the tube's agreement; 0 turns it off.")
     seed: int = Field(0, ge=0, description="Seed of the sample of states.")
 
