@@ -38,7 +38,7 @@ class _Budget:
             self.aliases += 1
         self.seen.add(id(node))
         if self.aliases > MAX_ALIASES:
-            raise _TooLarge(f"too many YAML aliases (over {MAX_ALIASES:,} uses of &anchors)")
+            raise _TooLarge(f"too many YAML aliases (over {MAX_ALIASES:,} *alias uses of an &anchored mapping or list)")
         if self.values > MAX_VALUES:
             raise _TooLarge(f"the spec is too large: over {MAX_VALUES:,} values once its YAML aliases are expanded")
         if depth > MAX_DEPTH:
