@@ -79,6 +79,9 @@ def test_verify_with_overrides_writes_results_then_reuses_the_field(tmp_path):
     first = run(*args)
     assert first.returncode == 0, first.stderr
     assert "sampling 2,205 states" in first.stdout
+    # not a terminal: progress comes as lines, closed by one per task
+    assert "sampling nominal: 2,205/2,205 states (100%) in" in first.stderr, first.stderr
+    assert "solving nominal: 8.00/8 s of the horizon (100%) in" in first.stderr
     with h5py.File(out / "results.h5") as fh:
         g = fh["nominal"]
         assert g["value"].shape == (21, 5, 21) and g["tube"].dtype == bool

@@ -39,7 +39,7 @@ def verify(spec, out, overrides, workers, variants, quiet, executor, address, gp
     where = RayExecutor(workers, address, gpus_per_worker) if executor == "ray" else LocalExecutor(workers)
     with RunLock(out_dir), sigterm_as_interrupt():
         try:
-            run_verify(loaded, out_dir, workers, list(variants) or None, reporter(quiet), log=logger(quiet),
+            run_verify(loaded, out_dir, workers, list(variants) or None, reporter=reporter(quiet), log=logger(quiet),
                        executor=where)
         except KeyboardInterrupt as exc:
             fail_interrupted(out_dir, getattr(exc, "exit_code", 130))
