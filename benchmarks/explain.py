@@ -16,6 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -68,10 +70,13 @@ def main() -> None:
         print(f"{len(todo)} vision-induced mode(s) of {args.variant}; budget {args.max_renders} renders per mode")
         loops = {}
         t = time.perf_counter()
-        for fs, _ in todo[:1]:
+        for fs, m in todo[:1]:
             for name in (fs.actual, fs.reference):
                 loops[name] = open_loop(datas[name].variant)
-        print(f"sensor and policy start-up (once): {time.perf_counter() - t:.1f} s")
+                loop = loops[name][0]
+                state = np.array([[m.representative[s] for s in loop.variant.system.states]])
+                loop.sensor.inner.observe(state[:, loop.pose_index])  # a process's first picture costs seconds
+        print(f"sensor and policy start-up, first picture included (once): {time.perf_counter() - t:.1f} s")
         print(f"{'mode':>5} {'renders':>8} {'seconds':>8} {'policy evals':>13}  verdict")
         total_r, total_s = 0, 0.0
         for fs, m in todo:
