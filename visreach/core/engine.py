@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -16,6 +16,7 @@ from .loader import LoadedSpec, Variant
 from .problem import Problem, Solution
 from .progress import Reporter
 from .sampling import Executor, LocalExecutor, Plan, Recipe
+from .sampling.adaptive import Levels, batches_near, boundary, combine
 from .sampling.identity import FieldId
 from .sets import ProblemSets
 from .store import FieldStore
@@ -34,6 +35,7 @@ class VariantResult:
     timings: dict[str, float] = field(default_factory=dict)
     reused_field: bool = False
     store_path: Path | None = None
+    levels: list[dict] = field(default_factory=list)  # adaptive sampling: one entry per level
 
     @property
     def volume_fraction(self) -> float:
@@ -42,37 +44,97 @@ class VariantResult:
 
 def sample_field(variant: Variant, out: Path, executor: "Executor | int | None", reporter: Reporter,
                  log: Log) -> tuple[dict, bool, Path]:
+    """The whole field on the variant's sample grid: (grid-shaped arrays, reused, store path)."""
+    sampled = sample_batches(variant, variant.sample_grid, None, out, executor, reporter, log)
+    return sampled.arrays, sampled.rendered == 0, sampled.store
+
+
+@dataclass(frozen=True)
+class Sampled:
+    arrays: dict[str, np.ndarray]  # grid-shaped; NaN where a batch was not asked for
+    store: Path
+    rendered: int  # observations made now
+    stored: int  # observations stored for this grid in all
+
+
+def sample_batches(variant: Variant, grid: Grid, wanted: list[int] | None, out: Path, executor, reporter: Reporter,
+                   log: Log) -> Sampled:
+    """Sample the `wanted` batches (all: None) of `grid`, with the store's reuse and resume."""
     if not hasattr(executor, "run"):
         executor = LocalExecutor(workers=executor)
-    plan = Plan.make(variant.sample_grid, variant.system.depends_on, variant.spec.analysis.batch_size)
+    plan = Plan.make(grid, variant.system.depends_on, variant.spec.analysis.batch_size)
     fid = FieldId.of(variant, plan)
     diagnostics = variant.policy.registration.cls.diagnostics_for(variant.policy.config)
     note = lambda m: log(f"[{variant.name}] {m}")  # noqa: E731
     store = FieldStore.open(out / "fields", fid, plan, variant.grid.ndim, len(variant.system.controls),
                             diagnostics, note)
     done = store.done(note)
-    todo = [b for b in range(plan.n_batches) if not done[b]]
-    reused = not todo
-    if reused:
+    wanted = list(range(plan.n_batches)) if wanted is None else list(wanted)
+    todo = [b for b in wanted if not done[b]]
+    poses = lambda batches: sum(plan.rows(b).stop - plan.rows(b).start for b in batches)  # noqa: E731
+    states = poses(todo) * plan.per_pose
+    if not todo:
         note(f"field reused from {store.path}")
     else:
-        if done.any():
-            note(f"resuming: {int(done.sum())} of {plan.n_batches} batches already stored")
-        note(f"sampling {variant.sample_grid.size:,} states ({plan.n_poses:,} observations) "
+        if done[wanted].any():
+            note(f"resuming: {int(done[wanted].sum())} of {len(wanted)} batches already stored")
+        note(f"sampling {states:,} states ({poses(todo):,} observations) "
              f"with {executor.n_workers} worker(s){executor.where}")
         if getattr(variant.sensor.registration.cls, "renders", False):
             note("starting renderer (first picture compiles shaders)")
         recipe = Recipe(variant.system, variant.dynamics, variant.sensor, variant.policy, plan)
-        stored = sum(plan.rows(b).stop - plan.rows(b).start for b in np.flatnonzero(done)) * plan.per_pose
-        with reporter.task(f"sampling {variant.name}", total=variant.sample_grid.size, unit="states",
-                           completed=stored) as advance, store.writer() as fh:
+        with reporter.task(f"sampling {variant.name}", total=poses(wanted) * plan.per_pose,
+                           unit="states", completed=poses(wanted) * plan.per_pose - states) as advance, \
+                store.writer() as fh:
             def on_result(batch, f, u, diag):
                 store.write(fh, batch, f, u, diag)
                 advance(f.shape[0] * f.shape[1])
 
             executor.run(recipe, todo, on_result)
-    raw = store.read()
-    return {k: plan.to_grid(v) for k, v in raw.items()}, reused, store.path
+    raw = store.read(complete=len(wanted) == plan.n_batches)
+    stored = poses(set(np.flatnonzero(done).tolist()) | set(todo))
+    return Sampled({k: plan.to_grid(v) for k, v in raw.items()}, store.path, poses(todo), stored)
+
+
+def verify_adaptive(variant: Variant, out: Path, executor, reporter: Reporter, log: Log) -> VariantResult:
+    """Sample a coarse level, solve, refine near the boundary, solve again, until the tube settles."""
+    s = variant.spec.analysis.sampling
+    mode = variant.spec.analysis.type
+    levels = Levels.make(variant.grid, variant.sample_grid, s.start, s.max_levels)
+    # The field handed to the solver is already on the solve grid (the hierarchy, combined).
+    on_grid = replace(variant, sample_grid=variant.grid)
+    hierarchy, info, before, timings = [], [], None, {"sampling_s": 0.0, "solve_s": 0.0}
+    rendered = 0
+    for level, grid in enumerate(levels.grids):
+        t0 = time.perf_counter()
+        plan = Plan.make(grid, variant.system.depends_on, variant.spec.analysis.batch_size)
+        wanted = None if level == 0 else batches_near(boundary(solution.value, variant.grid), variant.grid, plan, s.band)
+        sampled = sample_batches(variant, grid, wanted, out, executor, reporter, log)
+        hierarchy.append((grid, sampled.arrays))
+        field_ = combine(hierarchy, variant.grid)
+        t1 = time.perf_counter()
+        solution, target, obstacle = solve_variant(on_grid, field_, reporter)
+        t2 = time.perf_counter()
+        timings["sampling_s"] += t1 - t0
+        timings["solve_s"] += t2 - t1
+        failing = solution.failing(mode)
+        changed = None if before is None else int((failing != before).sum())
+        rendered += sampled.rendered
+        info.append({"level": level, "sample_grid": dict(zip(grid.names, grid.shape)),
+                     "batches": plan.n_batches if wanted is None else len(wanted), "of_batches": plan.n_batches,
+                     "observations": sampled.stored, "rendered": sampled.rendered,
+                     "tube_cells": int(failing.sum()), "tube_change_cells": changed, "store": str(sampled.store)})
+        log(f"[{variant.name}] level {level}: {' x '.join(map(str, grid.shape))} sample grid, "
+            f"{sampled.stored:,} observations stored ({sampled.rendered:,} new); tube {failing.mean():.2%}"
+            + ("" if changed is None else f", {changed:,} cells changed"))
+        before = failing
+        if changed == 0:
+            break
+    result = VariantResult(on_grid, field_, target, obstacle, solution, failing, timings, rendered == 0,
+                           sampled.store, info)
+    log(f"[{variant.name}] tube volume {result.volume_fraction:.2%} of the grid after {len(info)} level(s); "
+        f"solves {timings['solve_s']:.1f} s; sampling {timings['sampling_s']:.1f} s")
+    return result
 
 
 def level_functions(variant: Variant, grid: Grid) -> tuple[np.ndarray, np.ndarray | None]:
@@ -120,6 +182,9 @@ def verify(loaded: LoadedSpec, out: Path, workers: int | None = None, variants: 
     chosen = [loaded.variants[v] for v in (variants or loaded.variants)]
     results = []
     for variant in chosen:
+        if variant.spec.analysis.sampling.mode == "adaptive":
+            results.append(verify_adaptive(variant, out, executor, reporter, log))
+            continue
         t0 = time.perf_counter()
         sampled, reused, store_path = sample_field(variant, out, executor, reporter, log)
         t1 = time.perf_counter()

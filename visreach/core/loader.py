@@ -22,6 +22,7 @@ from .errors import Issue, SpecError, UserError
 from .expr import CONSTANTS, FUNCTIONS, ExpressionError
 from .grid import Axis, Grid
 from .registry import Registration, Registry, get_registry
+from .sampling.adaptive import config_issues as adaptive_issues
 from . import checks
 from .source import Located, dotted, load_file, load_text
 from .sets import obstacle_items
@@ -345,6 +346,8 @@ def _check_variant(name, data, prefix, override, spec_dir, registry, out: _Colle
         return None
     sources = _check_sets(spec, data, system, grid, where, spec_dir, registry, out)
     checks.check_analysis(spec, sample_grid, BYTES_PER_SAMPLE, where, out)
+    for path, message in adaptive_issues(spec.analysis.sampling, grid, system.depends_on):
+        out.add(where(path), message)
     checks.check_slices(spec, grid, where, out)
     if len(out.issues) > before or None in choices.values() or None in sources:
         return None

@@ -78,6 +78,7 @@ def summarize(loaded: LoadedSpec, results: list) -> dict:
                        "steps": r.solution.steps, **{k: _plain(x) for k, x in r.solution.info.items()}},
             "timings_s": {k: round(x, 3) for k, x in r.timings.items()},
             "field_reused": r.reused_field,
+            "sampling": {"mode": v.spec.analysis.sampling.mode, "levels": getattr(r, "levels", [])},
             "field_store": str(r.store_path) if r.store_path else None,
         }
     return {

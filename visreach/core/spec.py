@@ -97,6 +97,17 @@ class SetSourceRef(PluginRef):
         return isinstance(raw, dict) and "type" not in raw
 
 
+class SamplingSpec(Model):
+    mode: Literal["uniform", "adaptive"] = Field(
+        "uniform", description="uniform: sample every node of the sample grid; adaptive: a coarse start grid, then "
+        "finer levels only near the tube's boundary.")
+    start: dict[str, int] = Field(
+        default_factory=dict, description="adaptive: the first level's points per refined state (the sensor's pose "
+        "states); each level halves their spacing, up to the solve grid's.")
+    band: int = Field(2, ge=1, le=64, description="adaptive: how many cells around the boundary each level refines.")
+    max_levels: int = Field(4, ge=1, le=10, description="adaptive: the most levels, the start grid included.")
+
+
 class AnalysisSpec(Model):
     type: Literal["brt", "brs", "brat"] = Field(
         description="brt: states that reach the failure set within the horizon; brs: states that are in it exactly "
@@ -110,6 +121,7 @@ class AnalysisSpec(Model):
     )
     output_times: list[float] = Field(default_factory=list, description="Times at which to keep value snapshots.")
     batch_size: int = Field(4096, ge=1, le=1_000_000, description="States per sampling batch.")
+    sampling: SamplingSpec = Field(default_factory=SamplingSpec, description="Uniform or adaptive sampling.")
 
     @field_validator("horizon")
     @classmethod

@@ -136,10 +136,12 @@ class FieldStore:
         except (OSError, RuntimeError) as exc:
             raise disk_error(exc if isinstance(exc, OSError) else OSError(None, str(exc)), self.path) from None
 
-    def read(self) -> dict[str, np.ndarray]:
+    def read(self, complete: bool = True) -> dict[str, np.ndarray]:
+        """Every dataset, checked against its digests; with complete=False, NaN where not done."""
         try:
             with h5py.File(self.path, "r") as fh:
-                if not fh["done"][...].all():
+                done = fh["done"][...].astype(bool)
+                if complete and not done.all():
                     raise UserError(f"{self.path}: the field is not complete")
                 out = {name: fh[name][...] for name, _ in self._datasets() if name not in ("done", "digest")}
                 digests = fh["digest"][...]
@@ -147,7 +149,10 @@ class FieldStore:
             raise UserError(f"{self.path}: cannot be read ({_first_line(exc)}); run again to sample it afresh") from None
         for b in range(self.n_batches):
             rows = self.plan.rows(b)
-            if bytes(digests[b]) != self._digest({k: v[rows] for k, v in out.items()}):
+            if not done[b]:
+                for v in out.values():
+                    v[rows] = np.nan
+            elif bytes(digests[b]) != self._digest({k: v[rows] for k, v in out.items()}):
                 raise UserError(f"{self.path}: batch {b} changed on disk while this run used the store; "
                                 "run again to sample it afresh")
         return out

@@ -1,0 +1,113 @@
+"""Adaptive sampling: a sharp control switch found with fewer samples, resume across levels, store
+reuse with uniform runs, and bad configs refused."""
+
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from visreach.core.engine import verify
+from visreach.core.errors import UserError
+from visreach.core.loader import load_spec
+from visreach.core.sampling.adaptive import boundary
+
+SPEC = """\
+visreach: 1
+name: switch
+system:
+  states:
+    x: {range: [-2, 2], points: 65}
+    th: {range: [-1.5, 1.5], points: 65}
+  controls: {w: {}}
+  dynamics:
+    x: sin(th)
+    th: w
+sensor: {type: state, depends_on: [x, th]}
+policy: {type: state-feedback, config: {law: {w: "if_else(x > 0.4, -2.0, 0.5 * sign(th))"}}}
+failure: abs(x) >= 1.8
+analysis:
+  type: brt
+  horizon: 1.5
+  batch_size: 8
+SAMPLING"""
+
+ADAPTIVE = "  sampling: {mode: adaptive, start: {x: 9, th: 9}, band: 2, max_levels: 5}\n"
+
+
+def spec(tmp_path, sampling=ADAPTIVE, name="spec.yaml"):
+    path = tmp_path / name
+    path.write_text(SPEC.replace("SAMPLING", sampling))
+    return path
+
+
+def test_adaptive_finds_the_switch_tube_with_far_fewer_samples(tmp_path):
+    logs = []
+    (adaptive,) = verify(load_spec(spec(tmp_path)), tmp_path / "a", workers=1, log=logs.append)
+    (uniform,) = verify(load_spec(spec(tmp_path, "", "uniform.yaml")), tmp_path / "u", workers=1, log=lambda m: None)
+    levels = adaptive.levels
+    assert len(levels) >= 3 and levels[0]["sample_grid"] == {"x": 9, "th": 9}
+    assert levels[-1]["tube_change_cells"] == 0 or levels[-1]["sample_grid"] == {"x": 65, "th": 65}
+    observations = sum(level["observations"] for level in levels)
+    assert observations < 0.6 * 65 * 65, levels  # every level's renders counted, the coarse ones too
+    # Where the tubes differ, they differ by at most one cell: next to the reference's boundary.
+    differ = adaptive.failing != uniform.failing
+    edge = boundary(uniform.solution.value, uniform.variant.grid)
+    assert not (differ & ~edge).any(), int(differ.sum())
+    assert differ.sum() <= 0.002 * differ.size
+    summary = (tmp_path / "a" / "summary.json").read_text()
+    assert '"tube_change_cells"' in summary and '"mode": "adaptive"' in summary
+
+
+def test_a_uniform_run_reuses_the_adaptive_runs_renders(tmp_path):
+    (adaptive,) = verify(load_spec(spec(tmp_path)), tmp_path / "out", workers=1, log=lambda m: None)
+    finest = adaptive.levels[-1]
+    logs = []
+    verify(load_spec(spec(tmp_path, "", "uniform.yaml")), tmp_path / "out", workers=1, log=logs.append)
+    assert finest["sample_grid"] == {"x": 65, "th": 65}
+    assert any(f"resuming: {finest['batches']} of {finest['of_batches']} batches already stored" in m for m in logs), logs
+    # And the other way round: an adaptive run after a uniform one renders nothing new.
+    logs.clear()
+    (again,) = verify(load_spec(spec(tmp_path)), tmp_path / "out", workers=1, log=logs.append)
+    assert again.levels[-1]["rendered"] == 0
+
+
+def test_a_killed_adaptive_run_resumes_at_its_level(tmp_path):
+    path = spec(tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "visreach.cli.main", "verify", str(path), "--out", str(out),
+                             "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen = []
+    for line in proc.stdout:
+        seen.append(line)
+        if "level 1:" in line:
+            proc.kill()
+            break
+    proc.wait()
+    assert any("level 1:" in line for line in seen), "".join(seen)
+    logs = []
+    (resumed,) = verify(load_spec(path), out, workers=1, log=logs.append)
+    assert resumed.levels[0]["rendered"] == 0 and resumed.levels[1]["rendered"] == 0, logs
+    (fresh,) = verify(load_spec(path), tmp_path / "fresh", workers=1, log=lambda m: None)
+    np.testing.assert_array_equal(resumed.failing, fresh.failing)
+    with h5py.File(out / "results.h5") as fh:
+        np.testing.assert_array_equal(fh["nominal/tube"][...], fresh.failing)
+
+
+@pytest.mark.parametrize("sampling, message", [
+    ("  sampling: {mode: adaptive, start: {x: 9, th: 9}, band: 0}\n", "analysis.sampling.band"),
+    ("  sampling: {mode: adaptive, start: {x: 129, th: 9}}\n", "finer than the solve grid"),
+    ("  sampling: {mode: adaptive, start: {x: 9, v: 9}}\n", "'v' is not a state"),
+    ("  sampling: {mode: adaptive}\n", "needs the start grid"),
+])
+def test_bad_adaptive_configs_are_refused(tmp_path, sampling, message):
+    with pytest.raises(UserError, match=message):
+        load_spec(spec(tmp_path, sampling))
+
+
+def test_refining_a_state_the_sensor_ignores_is_refused(tmp_path):
+    text = SPEC.replace("depends_on: [x, th]", "depends_on: [x]").replace("SAMPLING", ADAPTIVE)
+    (tmp_path / "spec.yaml").write_text(text)
+    with pytest.raises(UserError, match=r"analysis\.sampling\.start\.th.*the sensor ignores 'th'"):
+        load_spec(tmp_path / "spec.yaml")

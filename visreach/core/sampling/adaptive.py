@@ -1,0 +1,136 @@
+"""Adaptive sampling: a coarse uniform level, then finer levels sampled only near the tube's boundary.
+
+Level L samples the grid whose refined (pose) axes have their spacing halved L times from `start`,
+up to the solve grid's resolution. Each level is an ordinary uniform sample grid with its ordinary
+batches and store, so a level's renders are shared with a uniform run at that resolution (same
+key), and a killed run resumes at any level; a finer level just stores only the batches that touch
+the band around the boundary. The field on the solve grid takes, at each node, the finest level
+whose cell around it is fully sampled (`combine`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..grid import Grid
+from .plan import Plan
+
+
+@dataclass(frozen=True)
+class Levels:
+    """The sample grids of the hierarchy, coarsest first."""
+
+    grids: tuple[Grid, ...]
+
+    @classmethod
+    def make(cls, solve: Grid, sample: Grid, start: dict[str, int], max_levels: int) -> "Levels":
+        grids = []
+        for level in range(max_levels):
+            axes = []
+            for a, s in zip(solve.axes, sample.axes):
+                if a.name not in start:
+                    axes.append(s)
+                    continue
+                n = start[a.name]
+                points = n * 2**level if a.periodic else (n - 1) * 2**level + 1
+                axes.append(a.with_points(min(points, a.points)))
+            grid = Grid(tuple(axes))
+            if grids and grid.shape == grids[-1].shape:
+                break
+            grids.append(grid)
+        return cls(tuple(grids))
+
+
+def config_issues(sampling, solve: Grid, depends_on: tuple[str, ...]) -> list[tuple[tuple, str]]:
+    """What is wrong with an adaptive `analysis.sampling` for this grid and sensor: (key path, message)."""
+    issues = []
+    if sampling.mode != "adaptive":
+        return issues
+    if not sampling.start:
+        issues.append((("analysis", "sampling", "start"), "adaptive sampling needs the start grid's points "
+                       "per refined state, e.g. {px: 11, theta: 11}"))
+    for name, points in sampling.start.items():
+        where = ("analysis", "sampling", "start", name)
+        if name not in solve.names:
+            issues.append((where, f"{name!r} is not a state"))
+        elif name not in depends_on:
+            issues.append((where, f"the sensor ignores {name!r} (sensor.depends_on: {', '.join(depends_on)}): "
+                           "refining it renders nothing new; leave it out of start"))
+        elif points < 2:
+            issues.append((where, "need at least 2 points"))
+        elif points > solve.axis(name).points:
+            issues.append((where, f"the start grid ({points} points) is finer than the solve grid "
+                           f"({solve.axis(name).points} points)"))
+    return issues
+
+
+def boundary(value: np.ndarray, grid: Grid) -> np.ndarray:
+    """Nodes whose sign of `value` differs from a neighbour's: the tube's boundary, one node thick."""
+    inside = value <= 0
+    edge = np.zeros_like(inside)
+    for d, a in enumerate(grid.axes):
+        if a.periodic:
+            edge |= inside != np.roll(inside, 1, axis=d)
+            edge |= inside != np.roll(inside, -1, axis=d)
+        else:
+            lo = [slice(None)] * grid.ndim
+            hi = [slice(None)] * grid.ndim
+            lo[d], hi[d] = slice(None, -1), slice(1, None)
+            diff = inside[tuple(lo)] != inside[tuple(hi)]
+            edge[tuple(lo)] |= diff
+            edge[tuple(hi)] |= diff
+    return edge
+
+
+def batches_near(edge: np.ndarray, solve: Grid, plan: Plan, band: int) -> list[int]:
+    """The batches of `plan` holding a pose within `band` cells (of its grid) of a marked solve node."""
+    grid = plan.grid
+    marked = np.zeros(grid.shape, bool)
+    points = solve.states()[edge.reshape(-1)]
+    if len(points) == 0:
+        return []
+    index = []
+    for d, a in enumerate(grid.axes):
+        i = np.rint((points[:, d] - a.lo) / a.spacing).astype(np.int64)
+        index.append(i % a.points if a.periodic else np.clip(i, 0, a.points - 1))
+    marked[tuple(index)] = True
+    for d, a in enumerate(grid.axes):
+        if a.name not in plan.pose_dims:
+            continue
+        grown = marked.copy()
+        for step in range(1, band + 1):
+            if a.periodic:
+                grown |= np.roll(marked, step, axis=d) | np.roll(marked, -step, axis=d)
+            else:
+                n = marked.shape[d]
+                if step >= n:
+                    break
+                fwd = [slice(None)] * grid.ndim
+                src = [slice(None)] * grid.ndim
+                fwd[d], src[d] = slice(step, None), slice(None, n - step)
+                grown[tuple(fwd)] |= marked[tuple(src)]
+                grown[tuple(src)] |= marked[tuple(fwd)]
+        marked = grown
+    rest = tuple(d for d, n in enumerate(grid.names) if n not in plan.pose_dims)
+    poses = marked.any(axis=rest) if rest else marked
+    flat = np.flatnonzero(poses.reshape(-1))
+    return sorted(set((flat // plan.poses_per_batch).tolist()))
+
+
+def combine(levels: list[tuple[Grid, dict[str, np.ndarray]]], solve: Grid) -> dict[str, np.ndarray]:
+    """The hierarchy on the solve grid: the finest level whose cell is fully sampled, node by node.
+
+    Unsampled nodes of a level hold NaN; multilinear interpolation carries a NaN corner into every
+    node of its cells, so a level is used exactly where all the corners it needs were sampled.
+    """
+    (grid0, arrays0), finer = levels[0], levels[1:]
+    out = {k: np.array(grid0.resample(v, solve)) for k, v in arrays0.items()}
+    for grid, arrays in finer:
+        fine = {k: grid.resample(v, solve) for k, v in arrays.items()}
+        field = fine["field"]
+        ok = np.isfinite(field).all(axis=-1) if field.ndim > solve.ndim else np.isfinite(field)
+        for k, v in fine.items():
+            out[k][ok] = v[ok]
+    return out
