@@ -61,7 +61,7 @@ def main() -> None:
             verify(loaded, scratch, workers=1, report=bool(args.keep), log=lambda m: None)
             print(f"coarse verify ({args.points}^3 grid): {time.perf_counter() - t:.1f} s")
         datas = from_h5(scratch, loaded)
-        sets, _ = failure_sets(datas)
+        sets, _ = failure_sets(datas, loaded.reference)
         todo = []
         for fs in sets:
             if fs.kind == "vision" and fs.actual == args.variant:

@@ -88,13 +88,17 @@ def test_failure_sets_of_three_variants():
     tubes["night"][:2] = True
     tubes["night"][:, 8:] = True
     datas = {n: VariantData(n, grid, grid, t, z, z, "brt", 1.0) for n, t in tubes.items()}
-    sets, notes = failure_sets(datas)
+    sets, notes = failure_sets(datas, "ideal")
     got = {s.key: int(s.mask.sum()) for s in sets}
     assert got == {"vision:nominal": 20, "vision:night": 16, "diff:nominal-night": 16, "diff:night-nominal": 12}
     assert not notes
     del datas["ideal"]
-    sets, notes = failure_sets(datas)
-    assert {s.key for s in sets} == {"diff:nominal-night", "diff:night-nominal"} and "ideal" in notes[0]
+    sets, notes = failure_sets(datas, "ideal")  # named, but not among the results
+    assert {s.key for s in sets} == {"diff:nominal-night", "diff:night-nominal"} and "'ideal'" in notes[0]
+    sets, notes = failure_sets(datas, None)  # no reference at all: only differences, and a note saying so
+    assert {s.key for s in sets} == {"diff:nominal-night", "diff:night-nominal"} and "report.reference" in notes[0]
+    sets, notes = failure_sets(datas, "night")  # any variant can be the reference
+    assert {s.key for s in sets} == {"vision:nominal"} and not notes
 
 
 def test_error_maps_measure_estimate_minus_truth():
@@ -124,3 +128,40 @@ def test_error_maps_measure_estimate_minus_truth():
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     assert np.isclose(stats["cte"]["mean_abs_error"], 0.5) and np.isclose(stats["cte"]["max_abs_error"], 0.5)
     assert np.isclose(stats["he"]["mean_abs_error"], 2 * 2 / 5) and np.isclose(stats["he"]["max_abs_error"], 2)
+
+
+def test_the_reference_is_what_the_spec_declares(weak_run, weak_spec, tmp_path):
+    """report.reference, not a variant's name, decides what vision-induced failures are measured against;
+    without a reference the report and the log say so."""
+    import shutil
+
+    from visreach.core.loader import load_spec
+    from visreach.report.write import write_report_from_run
+
+    from conftest import COARSE
+
+    loaded, results, out = weak_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    swapped = load_spec(weak_spec, COARSE + ["report.reference=nominal"])
+    write_report_from_run(swapped, run, log=lambda m: None, simulate=False)
+    report = json.loads((run / "report.json").read_text())
+    assert [s["key"] for s in report["failure_sets"]] == ["vision:ideal"]
+    tubes = {r.variant.name: r.failing for r in results}
+    assert report["failure_sets"][0]["cells"] == int((tubes["ideal"] & ~tubes["nominal"]).sum())
+
+    renamed = tmp_path / "renamed.yaml"  # the same two systems, neither named ideal
+    renamed.write_text(weak_spec.read_text().replace("\n  ideal:", "\n  strong:"))
+    alone = load_spec(renamed, COARSE)
+    assert alone.reference is None and "report.reference" in alone.reference_note
+    from visreach.analysis.data import from_results
+    from visreach.report.write import write_report_from
+
+    datas = from_results(results)
+    datas["strong"] = datas.pop("ideal")
+    lines = []
+    write_report_from(alone, datas, run, log=lines.append, simulate=False)
+    report = json.loads((run / "report.json").read_text())
+    assert {s["key"] for s in report["failure_sets"]} == {"diff:nominal-strong", "diff:strong-nominal"}
+    assert any("report.reference" in n for n in report["notes"])
+    assert any("No reference variant" in line for line in lines)

@@ -15,12 +15,10 @@ import numpy as np
 from ..core.errors import UserError
 from ..core.grid import Axis, Grid
 
-IDEAL = "ideal"
-
-
-def reference_of(loaded) -> str:
-    """The reference variant's name: the spec's report.reference, else the variant named "ideal"."""
-    return (loaded.base.spec.report.reference if loaded is not None else None) or IDEAL
+def reference_of(loaded) -> str | None:
+    """The reference variant's name as the spec declares it (`LoadedSpec.reference`: report.reference,
+    else a variant named ideal), or None."""
+    return loaded.reference if loaded is not None else None
 
 
 @dataclass

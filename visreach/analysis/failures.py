@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .data import IDEAL, VariantData
+from .data import VariantData
 from .modes import Mode, cluster_images, connected_modes, image_features, sample_cells
 from .trajectories import Trajectory, is_image, open_loop
 
@@ -82,7 +82,7 @@ def on_grid(data: VariantData, grid) -> np.ndarray:
     return value > 0 if data.mode == "brat" else value <= 0
 
 
-def failure_sets(datas: dict[str, VariantData], reference: str | None = IDEAL) -> tuple[list[FailureSet], list[str]]:
+def failure_sets(datas: dict[str, VariantData], reference: str | None) -> tuple[list[FailureSet], list[str]]:
     """Vision-induced sets (each variant's tube minus the reference's) and, between every two other
     variants, the states where one fails and the other does not."""
     notes = []
@@ -97,10 +97,13 @@ def failure_sets(datas: dict[str, VariantData], reference: str | None = IDEAL) -
             sets.append(FailureSet(f"vision:{n}", "vision", n, reference,
                                    f"Vision-induced failures of {n}: in the {n} tube, not in the {reference} one",
                                    mask, d.grid))
+    elif reference is None:
+        notes.append("No reference variant: the spec sets no report.reference and has no variant named 'ideal', so "
+                     "vision-induced failures (a variant's tube minus the reference's) are not computed. Add a variant "
+                     "with the true state (a state sensor) and name it in report.reference.")
     else:
-        notes.append(f"No reference variant (report.reference: {reference!r} is not among the variants "
-                     f"{', '.join(names)}), so vision-induced failures (actual tube minus the reference tube) are "
-                     "not computed; add a variant with a state sensor and name it there.")
+        notes.append(f"The reference variant {reference!r} is not among these results ({', '.join(names)}), so "
+                     "vision-induced failures (a variant's tube minus the reference's) are not computed; solve it too.")
     for i, a in enumerate(actual):
         for b in actual[i + 1:]:
             for x, y in ((a, b), (b, a)):

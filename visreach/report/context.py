@@ -141,6 +141,8 @@ def _failure_sets(datas, reference, notes: list, log) -> list[FailureSet]:
         return []
     sets, more = found
     notes.extend(more)
+    for note in more:  # e.g. that there is no reference variant: the log says it too
+        log(f"report: {note}")
     kept = []
     for fs in sets:
         if _isolated(notes, log, f"the modes of {fs.key}", find_modes, fs) is None and fs.labels is None:

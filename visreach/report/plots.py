@@ -13,7 +13,7 @@ import numpy as np
 from .figures import HATCHES, PALETTE, axis_label, slice_of
 
 FAILURE_GREY = "#d9d9d9"
-IDEAL_GREY = "#7f7f7f"
+REFERENCE_GREY = "#7f7f7f"
 # PALETTE without the grey-ish black and the light yellow: for variants and modes
 COLOURS = ["#D55E00", "#0072B2", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000"]
 
@@ -34,12 +34,12 @@ def png(fig) -> bytes:
     return buf.getvalue()
 
 
-def variant_styles(names: list[str], reference: str | None = "ideal") -> dict[str, dict]:
+def variant_styles(names: list[str], reference: str | None) -> dict[str, dict]:
     """The reference variant grey and shaded underneath; every other one in its own colour and hatch."""
     out, i = {}, 0
     for n in names:
         if n == reference:
-            out[n] = {"colour": IDEAL_GREY, "hatch": None, "fill": 0.45, "reference": True}
+            out[n] = {"colour": REFERENCE_GREY, "hatch": None, "fill": 0.45, "reference": True}
         else:
             out[n] = {"colour": COLOURS[i % len(COLOURS)], "hatch": HATCHES[1 + i % (len(HATCHES) - 1)], "fill": 0.12,
                       "reference": False}
@@ -69,7 +69,7 @@ def tube_slice(datas: dict, axes: tuple[str, str], at: dict, title: str, markers
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    styles = styles or variant_styles(list(datas))
+    styles = styles or variant_styles(list(datas), None)
     first = next(iter(datas.values()))
     grid = first.grid
     fig, ax = plt.subplots(figsize=(8.2, 4.6), dpi=100)
