@@ -10,6 +10,7 @@ when it is created: a full disk is then a clear error up front, not a crash half
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import shutil
@@ -198,9 +199,7 @@ class FieldStore:
                         dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
                         dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)
                         fh.create_dataset(name, shape, dtype, chunks=chunks if all(shape) else None, dcpl=dcpl)
-                # Reserve the blocks: HDF5 leaves holes a full disk would only reveal later.
-                with open(tmp, "r+b") as raw:
-                    os.posix_fallocate(raw.fileno(), 0, os.fstat(raw.fileno()).st_size)
+                _reserve(tmp)
                 tmp.replace(self.path)
         finally:
             tmp.unlink(missing_ok=True)
@@ -216,6 +215,21 @@ class FieldStore:
         with disk_errors(self.path):
             self.path.replace(aside)
         log(f"note: {self.path} {problem}; set aside as {aside.name}, sampling the field again")
+
+
+def _reserve(path: Path) -> None:
+    """Reserve the file's blocks: HDF5 leaves holes that a full disk would only reveal later. Where
+    the system or file system cannot reserve (macOS, some network file systems), the check of the
+    free space before creation is what remains."""
+    if not hasattr(os, "posix_fallocate"):
+        return
+    with open(path, "r+b") as raw:
+        try:
+            os.posix_fallocate(raw.fileno(), 0, os.fstat(raw.fileno()).st_size)
+        except OSError as exc:
+            if exc.errno in (errno.EOPNOTSUPP, errno.EINVAL, errno.ENOSYS):
+                return
+            raise
 
 
 def _raise_if_in_use(exc: BaseException, path: Path) -> None:
