@@ -75,7 +75,7 @@ def simulate(spec, state, variant, out, as_json, horizon, dt, masks, blends, run
     from ..analysis.perturb import Perturbation, parse_blend, parse_mask
     from ..analysis.trajectories import simulate as run_sim
     from ..core.errors import UserError
-    from ..report.write import _atomic_write
+    from ..core.files import atomic_write as _atomic_write
 
     loaded = load(spec, overrides)
     v = pick_variant(loaded, variant)

@@ -1,27 +1,11 @@
-"""Writing the report's files: each one whole or not at all, and JSON that holds only plain values."""
+"""Writing the report's files: each one whole or not at all (core.files.atomic_write: a full disk is a
+user error naming the file), and JSON that holds only plain values."""
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 
-
-def atomic_write(path: Path, data: bytes | str) -> None:
-    """Write through a temporary file beside `path` and rename it over, so that a reader (or a run
-    killed half-way) never sees half a file; the temporary file is removed when the write fails."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        if isinstance(data, str):
-            tmp.write_text(data, encoding="utf-8")
-        else:
-            tmp.write_bytes(data)
-        tmp.replace(path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+from ..core.files import atomic_write  # noqa: F401 (the report's one way to write a file)
 
 
 def plain(x):

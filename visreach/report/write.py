@@ -40,8 +40,6 @@ REPORT_VERSION = 1
 SECTIONS: list[SectionBuilder] = [summary.BUILDER, slices.BUILDER, failure_sets.BUILDER, explain.BUILDER,
                                   agreement.BUILDER, falsify.BUILDER]
 
-_atomic_write = atomic_write  # the name the commands import (cli/analysis_commands.py)
-
 
 def add_section(builder: SectionBuilder, after: str | None = None) -> None:
     """Put a section builder into every report, after the builder named `after` (default: last);
