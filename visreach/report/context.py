@@ -28,7 +28,7 @@ class ReportContext:
     datas: Mapping[str, VariantData]
     out: Path
     name: str  # the spec's name
-    reference: str
+    reference: str | None  # None when the spec names no reference variant
     sets: tuple[FailureSet, ...]
     slices: tuple  # ((x, y), {state: value}) per plane
     pairs: tuple  # planes for the mode projections

@@ -46,8 +46,9 @@ def build(ctx) -> list:
         if drawn and drawn != at:
             where += f" (nearest grid node: {H.state_text(drawn, grid)})"
         html, _ = book.draw(name, f"tube slice {name}",
-                            f"Failing states on the {axes[0]}-{axes[1]} plane at {where}. Grey fill: the reference "
-                            f"tube ({ctx.reference}, when present); coloured hatch and outline: each other variant; "
+                            f"Failing states on the {axes[0]}-{axes[1]} plane at {where}. "
+                            + (f"Grey fill: the reference tube ({ctx.reference}); " if ctx.reference in ctx.datas else "")
+                            + "coloured hatch and outline: each other variant; "
                             "light grey: the failure set itself; stars: representatives of vision-induced failure "
                             "modes near this plane.",
                             plots.tube_slice, ctx.datas, axes, at, f"{ctx.name}: failing states, every variant",
