@@ -60,6 +60,16 @@ def test_adaptive_finds_the_switch_tube_with_far_fewer_samples(tmp_path):
     assert '"tube_change_cells"' in summary and '"mode": "adaptive"' in summary
 
 
+def test_control_jump_also_refines_a_switch_away_from_the_boundary(tmp_path):
+    plain_ = verify(load_spec(spec(tmp_path)), tmp_path / "a", workers=1, log=lambda m: None)[0]
+    jump = ADAPTIVE.replace("max_levels: 5}", "max_levels: 5, control_jump: 1.0}")
+    switched = verify(load_spec(spec(tmp_path, jump, "jump.yaml")), tmp_path / "b", workers=1, log=lambda m: None)[0]
+    # The law jumps by 2.5 at x = 0.4 and by 1 at th = 0, mostly inside the safe set: more batches.
+    assert switched.levels[1]["batches"] > plain_.levels[1]["batches"]
+    np.testing.assert_array_equal(switched.failing[~boundary(plain_.solution.value, plain_.variant.grid)],
+                                  plain_.failing[~boundary(plain_.solution.value, plain_.variant.grid)])
+
+
 def test_a_uniform_run_reuses_the_adaptive_runs_renders(tmp_path):
     (adaptive,) = verify(load_spec(spec(tmp_path)), tmp_path / "out", workers=1, log=lambda m: None)
     finest = adaptive.levels[-1]

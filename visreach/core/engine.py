@@ -16,7 +16,7 @@ from .loader import LoadedSpec, Variant
 from .problem import Problem, Solution
 from .progress import Reporter
 from .sampling import Executor, LocalExecutor, Plan, Recipe
-from .sampling.adaptive import Levels, batches_near, boundary, combine
+from .sampling.adaptive import Levels, batches_near, boundary, combine, jumps, marked_states
 from .sampling.identity import FieldId
 from .sets import ProblemSets
 from .store import FieldStore
@@ -108,7 +108,15 @@ def verify_adaptive(variant: Variant, out: Path, executor, reporter: Reporter, l
     for level, grid in enumerate(levels.grids):
         t0 = time.perf_counter()
         plan = Plan.make(grid, variant.system.depends_on, variant.spec.analysis.batch_size)
-        wanted = None if level == 0 else batches_near(boundary(solution.value, variant.grid), variant.grid, plan, s.band)
+        if level == 0:
+            wanted = None
+        else:
+            near = marked_states(boundary(solution.value, variant.grid), variant.grid)
+            coarser, arrays = hierarchy[-1]
+            if s.control_jump is not None and arrays["controls"].shape[-1]:
+                # Between neighbours of the level that sampled them: interpolation smooths a jump out.
+                near = np.concatenate([near, marked_states(jumps(arrays["controls"], coarser, s.control_jump), coarser)])
+            wanted = batches_near(near, plan, s.band)
         sampled = sample_batches(variant, grid, wanted, out, executor, reporter, log)
         hierarchy.append((grid, sampled.arrays))
         field_ = combine(hierarchy, variant.grid)

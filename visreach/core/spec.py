@@ -106,6 +106,9 @@ class SamplingSpec(Model):
         "states); each level halves their spacing, up to the solve grid's.")
     band: int = Field(2, ge=1, le=64, description="adaptive: how many cells around the boundary each level refines.")
     max_levels: int = Field(4, ge=1, le=10, description="adaptive: the most levels, the start grid included.")
+    control_jump: float | None = Field(
+        None, gt=0, description="adaptive: also refine where a sampled control differs from a neighbour's by more "
+        "than this (in the control's unit): a switch in the controller, even away from the boundary.")
 
 
 class AnalysisSpec(Model):

@@ -84,11 +84,32 @@ def boundary(value: np.ndarray, grid: Grid) -> np.ndarray:
     return edge
 
 
-def batches_near(edge: np.ndarray, solve: Grid, plan: Plan, band: int) -> list[int]:
-    """The batches of `plan` holding a pose within `band` cells (of its grid) of a marked solve node."""
+def jumps(controls: np.ndarray, grid: Grid, threshold: float) -> np.ndarray:
+    """Nodes where some control differs from a neighbour's by more than `threshold`."""
+    marked = np.zeros(grid.shape, bool)
+    for d, a in enumerate(grid.axes):
+        if a.periodic:
+            big = (np.abs(controls - np.roll(controls, 1, axis=d)) > threshold).any(axis=-1)
+            marked |= big | np.roll(big, -1, axis=d)
+        else:
+            lo = [slice(None)] * grid.ndim
+            hi = [slice(None)] * grid.ndim
+            lo[d], hi[d] = slice(None, -1), slice(1, None)
+            big = (np.abs(controls[tuple(lo)] - controls[tuple(hi)]) > threshold).any(axis=-1)
+            marked[tuple(lo)] |= big
+            marked[tuple(hi)] |= big
+    return marked
+
+
+def marked_states(mask: np.ndarray, grid: Grid) -> np.ndarray:
+    """The states [k, ndim] of the nodes of `grid` where `mask` holds."""
+    return grid.states()[mask.reshape(-1)]
+
+
+def batches_near(points: np.ndarray, plan: Plan, band: int) -> list[int]:
+    """The batches of `plan` holding a pose within `band` cells (of its grid) of one of `points`."""
     grid = plan.grid
     marked = np.zeros(grid.shape, bool)
-    points = solve.states()[edge.reshape(-1)]
     if len(points) == 0:
         return []
     index = []
