@@ -6,7 +6,8 @@ description: >
   specs/taxinet.yaml, but the speed v is a control instead of a parameter, so that a fallback can slow
   the aircraft: TinyTaxiNet steers at 5 m/s, and where the monitor's classifier says the image comes
   from a failing state, the fallback steers the same way at 1 m/s. Variant unmonitored is the network
-  alone (the same closed loop as taxinet.yaml's morning system); ideal knows the true state.
+  alone (the same closed loop as taxinet.yaml's morning system); retrained is the network fine-tuned
+  on a run's failures (`visreach retrain`); ideal knows the true state.
 
 system:
   states:
@@ -56,6 +57,10 @@ variants:
     policy:
       type: tiny-taxinet
       config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", v: 5.0}}
+  retrained:
+    policy:
+      type: tiny-taxinet
+      config: {weights: models/tiny_taxinet_retrained.pt, law: {phi: "-0.74 * cte - 0.44 * he", v: 5.0}}
   ideal:
     sensor: {type: state}
     policy: {type: state-feedback, config: {law: {phi: "-0.74 * px - 0.44 * theta", v: 5.0}}}
