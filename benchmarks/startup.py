@@ -1,7 +1,9 @@
 """Start-up time of the commands that should feel instant, next to a bare interpreter.
 
 Each command runs as a fresh process (as a user runs it), several times; the median wall time is
-printed with the bare `python -c pass` for reference. The target is under 1.5 s on a quiet machine.
+printed with the bare `python -c pass` for reference, and the median CPU time (user + system) of
+the process: start-up is single-threaded, so on a busy machine the CPU time is what the wall time
+would be on a quiet one. The target is under 1.5 s on a quiet machine.
 
     .venv/bin/python benchmarks/startup.py [--repeat 7]
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -29,10 +32,16 @@ COMMANDS = {
 HEAVY = ("torch", "sapien", "matplotlib")
 
 
-def timed(args: list[str], env: dict) -> float:
-    start = time.perf_counter()
+def _cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def timed(args: list[str], env: dict) -> tuple[float, float]:
+    """Wall and CPU seconds of one run."""
+    start, cpu = time.perf_counter(), _cpu()
     subprocess.run([sys.executable, *args], cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, _cpu() - cpu
 
 
 def heavy_imports(args: list[str], env: dict) -> list[str]:
@@ -52,10 +61,12 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.2f}; {args.repeat} runs each, median wall time")
     for label, argv in COMMANDS.items():
         timed(argv, env)  # warm the file cache
-        times = [timed(argv, env) for _ in range(args.repeat)]
+        runs = [timed(argv, env) for _ in range(args.repeat)]
+        wall, cpu = [w for w, _ in runs], [c for _, c in runs]
         heavy = heavy_imports(argv, env)
         note = f"   imports {', '.join(heavy)}" if heavy else ""
-        print(f"{label:48s} {statistics.median(times):6.2f} s  (min {min(times):.2f}){note}")
+        print(f"{label:44s} wall {statistics.median(wall):5.2f} s (min {min(wall):.2f})  "
+              f"cpu {statistics.median(cpu):5.2f} s{note}")
 
 
 if __name__ == "__main__":

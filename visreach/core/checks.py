@@ -8,6 +8,7 @@ or the main spec) and `out` (the loader's collector, with `add(path, message, va
 
 from __future__ import annotations
 
+import ast
 import math
 from typing import Any
 
@@ -20,8 +21,8 @@ from .grid import Grid
 from .sets import ProblemSets
 from .spec import Spec
 
-# validate evaluates the failure and goal sets on the solve grid up to this many nodes (about half a
-# second); a larger grid is checked when verify builds it.
+# validate evaluates each set condition on the grid of the states it names, up to this many nodes
+# (about half a second); a larger one is checked when verify builds the grid.
 SET_CHECK_NODES = 2_000_000
 SET_KEYS = ("failure", "goal", "obstacles")
 
@@ -70,32 +71,43 @@ def check_set_texts(sets: dict[tuple, Any], system: System, where, out) -> None:
 
 def check_sets_on_grid(spec: Spec, sets: dict, system: System, grid: Grid, where, out) -> None:
     """Evaluate the conditions on the grid: a failure or goal set that holds no node would give an
-    empty tube, and a level function that is NaN or infinite somewhere cannot be solved."""
-    if grid.size > SET_CHECK_NODES:
-        return
+    empty tube, and a level function that is NaN or infinite somewhere cannot be solved.
+
+    A condition is evaluated on the sub-grid of the states it names, which holds the same values
+    as the full grid (it does not depend on the others) at a fraction of the cost."""
     target = "goal" if spec.analysis.type == "brat" else "failure"
     for key, text in sets.items():
         if not isinstance(text, str):
             continue
-        cache_key = (text, system.states, tuple(sorted(system.parameters.items())), grid.shape,
-                     tuple((a.lo, a.hi, a.periodic) for a in grid.axes))
+        used = _states_named(text, system.states)
+        sub = grid.sub(used) if used else None
+        if sub is not None and sub.size > SET_CHECK_NODES:
+            continue
+        cache_key = (text, used, tuple(sorted(system.parameters.items())),
+                     tuple((a.lo, a.hi, a.points, a.periodic) for a in grid.axes if a.name in used))
         if cache_key not in out.cache:
-            fn = BatchFunction([text], system.states, system.parameters, condition=True)
-            level = ProblemSets.on_grid(lambda x: fn(x)[:, 0], grid)
+            fn = BatchFunction([text], used, system.parameters, condition=True)
+            level = ProblemSets.on_grid(lambda x: fn(x)[:, 0], sub) if sub else fn(np.zeros((1, 0)))[:, 0]
             bad = ~np.isfinite(level)
             example = None
-            if bad.any():
+            if bad.any() and sub is not None:
                 flat = int(np.argmax(bad.ravel()))
-                example = dict(zip(grid.names, grid.states(flat, flat + 1)[0].tolist()))
+                example = dict(zip(sub.names, sub.states(flat, flat + 1)[0].tolist()))
             out.cache[cache_key] = (int(bad.sum()), example, bool((level <= 0).any()))
         n_bad, example, holds = out.cache[cache_key]
         if n_bad:
-            at = ", ".join(f"{n}={v:g}" for n, v in example.items())
-            out.add(where(key), f"the set {text!r} is NaN or infinite at {n_bad:,} node(s) of the grid, e.g. at {at} "
+            at = f", e.g. at {', '.join(f'{n}={v:g}' for n, v in example.items())}" if example else ""
+            out.add(where(key), f"the set {text!r} is NaN or infinite at {n_bad:,} node(s) of the grid{at} "
                     "(check divisions, log and sqrt against the grid's ranges)")
         elif key == (target,) and not holds:
             out.add(where(key), f"the set {text!r} holds no node of the grid, so the tube would be empty; check "
                     "the condition and the grid's ranges (system.states)")
+
+
+def _states_named(text: str, states: tuple[str, ...]) -> tuple[str, ...]:
+    """The states an expression names, in grid order (it compiled, so it parses)."""
+    names = {node.id for node in ast.walk(ast.parse(str(text).strip(), mode="eval")) if isinstance(node, ast.Name)}
+    return tuple(s for s in states if s in names)
 
 
 def check_analysis(spec: Spec, sample_grid: Grid, bytes_per_sample: int, where, out) -> None:
