@@ -12,6 +12,7 @@ import re
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 import sympy
 import torch
@@ -255,3 +256,42 @@ def test_safetensors_weights_load_like_a_state_dict(tmp_path):
     (tmp_path / "bad.safetensors").write_bytes(b"not safetensors")
     with pytest.raises(UserError, match=r"bad\.safetensors cannot be read as a safetensors file"):
         TinyTaxiNetPolicy.check(TinyTaxiNetPolicy.Config(weights="bad.safetensors"), system)
+
+
+class ConvBN(torch.nn.Module):
+    """Parameters, buffers, a lifted constant tensor and a reshape by the symbolic batch size."""
+
+    def __init__(self):
+        super().__init__()
+        self.conv = torch.nn.Conv2d(3, 4, 3)
+        self.bn = torch.nn.BatchNorm2d(4)
+        self.register_buffer("gain", torch.full((1,), 0.5))
+        self.fc = torch.nn.Linear(4, 1)
+
+    def forward(self, x):
+        y = self.bn(self.conv(x)).relu()
+        y = y.view(y.shape[0], 4, -1).mean(-1) * self.gain + torch.tensor([0.5, 1.0]).sum()
+        return self.fc(y)
+
+
+class SymbolicArithmetic(torch.nn.Module):
+    """Shape arithmetic on the batch size: _operator targets and compound shape expressions."""
+
+    def forward(self, x):
+        n = x.shape[0]
+        return (x.reshape(n, -1).sum(1) / (n + 1))[:, None]
+
+
+@pytest.mark.parametrize("net, example", [(ConvBN(), torch.zeros(2, 3, 8, 8)), (SymbolicArithmetic(), torch.zeros(3, 5))],
+                         ids=["conv-batchnorm-constants", "symbolic-arithmetic"])
+def test_ordinary_exported_programs_pass_the_inspection(tmp_path, net, example):
+    program = torch.export.export(net.eval(), (example,), dynamic_shapes=({0: torch.export.Dim("batch", min=2, max=4096)},))
+    torch.export.save(program, str(tmp_path / "net.pt2"))
+    inspect_pt2(tmp_path / "net.pt2")
+    system = System(states=("px", "py", "theta"), controls=("phi",), parameters={}, dynamics={}, spec_dir=tmp_path,
+                    depends_on=("px", "py", "theta"))
+    policy = TorchEstimatorPolicy(TorchEstimatorPolicy.Config(model="net.pt2", estimates=["a"], law={"phi": "a"}), system)
+    observations = torch.rand((4, *example.shape[1:])).numpy()
+    with torch.no_grad():
+        expected = net(torch.from_numpy(observations)).double().numpy()
+    np.testing.assert_allclose(policy.encode(observations), expected, rtol=1e-5, atol=1e-6)
