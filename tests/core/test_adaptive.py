@@ -121,3 +121,40 @@ def test_refining_a_state_the_sensor_ignores_is_refused(tmp_path):
     (tmp_path / "spec.yaml").write_text(text)
     with pytest.raises(UserError, match=r"analysis\.sampling\.start\.th.*the sensor ignores 'th'"):
         load_spec(tmp_path / "spec.yaml")
+
+
+BRAT = """\
+visreach: 1
+name: reach-avoid
+system:
+  states:
+    x: {range: [-2, 2], points: 41}
+    y: {range: [-2, 2], points: 41}
+    th: {range: [-3.14159265, 3.14159265], points: 24, periodic: true}
+  controls: {w: {}}
+  dynamics:
+    x: cos(th)
+    y: sin(th)
+    th: w
+sensor: {type: state, depends_on: [x, y, th]}
+policy: {type: state-feedback, config: {law: {w: "if_else(y > 0, -1.5, 1.5)"}}}
+goal: x >= 1.5
+obstacles: (x - 0.2)**2 + y**2 <= 0.3**2
+analysis:
+  type: brat
+  horizon: 3.0
+  batch_size: 24
+SAMPLING"""
+
+
+def test_reach_avoid_on_a_periodic_axis(tmp_path):
+    adaptive_spec = "  sampling: {mode: adaptive, start: {x: 11, y: 11, th: 6}, band: 2}\n"
+    (tmp_path / "a.yaml").write_text(BRAT.replace("SAMPLING", adaptive_spec))
+    (tmp_path / "u.yaml").write_text(BRAT.replace("SAMPLING", ""))
+    (adaptive,) = verify(load_spec(tmp_path / "a.yaml"), tmp_path / "a", workers=1, log=lambda m: None)
+    (uniform,) = verify(load_spec(tmp_path / "u.yaml"), tmp_path / "u", workers=1, log=lambda m: None)
+    assert [level["sample_grid"]["th"] for level in adaptive.levels][:3] == [6, 12, 24][:len(adaptive.levels)]
+    assert sum(level["observations"] for level in adaptive.levels) < 41 * 41 * 24
+    differ = adaptive.failing != uniform.failing
+    edge = boundary(uniform.solution.value, uniform.variant.grid)
+    assert not (differ & ~edge).any() and differ.sum() <= 0.01 * differ.size, int(differ.sum())
