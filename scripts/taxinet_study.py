@@ -143,7 +143,8 @@ def _figures(datas, args) -> None:
     fig.savefig(args.figures / f"{args.prefix}-tubes.png", dpi=90)
     plt.close(fig)
 
-    fig, axs = plt.subplots(len(names), len(args.slices), figsize=(3.2 * len(args.slices), 3.0 * len(names)), squeeze=False)
+    fig, axs = plt.subplots(len(names), len(args.slices), figsize=(3.4 * len(args.slices), 3.0 * len(names)),
+                            squeeze=False, constrained_layout=True)
     for r, name in enumerate(names):
         d = datas[name]
         sg = d.sample_grid
@@ -159,7 +160,7 @@ def _figures(datas, args) -> None:
             ax.set_title(f"{'morning' if name == 'nominal' else name}, py = {sg.axes[1].nodes[j]:.0f} m", fontsize=9)
             ax.set_xlabel("px (m)", fontsize=8)
             ax.set_ylabel("theta (deg)", fontsize=8)
-        fig.colorbar(im, ax=axs[r, :].tolist(), shrink=0.8, label="|cte err|/10 m + |he err|/30 deg")
+        fig.colorbar(im, ax=axs[r, :].tolist(), shrink=0.9, label="|cte err|/10 + |he err|/30")
     fig.suptitle("estimation error of the network (cyan: its tube's boundary)", fontsize=10)
     fig.savefig(args.figures / f"{args.prefix}-errors.png", dpi=90)
     plt.close(fig)
