@@ -59,6 +59,11 @@ def main(argv=None) -> int:
         rec["modes"] = []
         print(f"\n{name}: {rec['vision_cells']} vision-induced cells ({100 * vision.mean():.2f}% of the grid), "
               f"{rec['ideal_only_cells']} cells failing only under the ideal controller; {len(modes)} regions of 2+ cells")
+        per_py = vision.sum(axis=(0, 2))
+        rec["vision_cells_by_py"] = {f"{y:.1f}": int(c) for y, c in zip(grid.axes[1].nodes, per_py)}
+        top = np.argsort(-per_py)[:5]
+        print("  vision-induced cells per py slice: min %d, median %d, max %d; most at py = %s" % (
+            per_py.min(), np.median(per_py), per_py.max(), ", ".join(f"{grid.axes[1].nodes[i]:.0f} ({per_py[i]})" for i in top)))
         deep = [m for m in modes if m.depth > 1.0]
         print(f"  regions more than one cell deep: {len(deep)}")
         picks = modes[: args.rollouts] + [m for m in deep if m not in modes[: args.rollouts]][:2]
@@ -94,7 +99,7 @@ def main(argv=None) -> int:
         worst = np.argsort(-score.ravel())[: args.worst]
         idx = np.unravel_index(worst, score.shape)
         ws = np.stack([sg.coordinates[k][idx[k]] for k in range(3)], axis=1)
-        tw, ti = simulate(d.variant, ws), simulate(ideal.variant, ws)
+        tw, ti = (simulate(d.variant, ws), simulate(ideal.variant, ws)) if len(ws) else ([], [])
         rec["worst"] = []
         for s, a, b, k in zip(ws, tw, ti, worst):
             e = {"state": dict(zip(grid.names, map(float, s))), "cte_error": float(err_cte.ravel()[k]),
@@ -107,6 +112,16 @@ def main(argv=None) -> int:
         out["variants"][name] = rec
         d._vision, d._err = vision, (err_cte, err_he)
 
+    if "night" in datas and "nominal" in datas:
+        m_t, n_t = datas["nominal"].tube, datas["night"].tube
+        for label, only in (("night only", n_t & ~m_t), ("morning only", m_t & ~n_t)):
+            modes, _ = connected_modes(only, grid, min_cells=2)
+            per_py = only.sum(axis=(0, 2))
+            out[label] = {"cells": int(only.sum()), "modes": [m.to_json() for m in modes[:5]],
+                          "cells_by_py": {f"{y:.1f}": int(c) for y, c in zip(grid.axes[1].nodes, per_py)}}
+            print(f"\n{label}: {int(only.sum())} cells; largest regions: " + "; ".join(
+                f"{m.cells} cells, depth {m.depth:.1f}, " + ", ".join(f"{k} [{a:.1f}, {b:.1f}]" for k, (a, b) in m.bbox.items())
+                for m in modes[:4]))
     if args.figures:
         _figures(datas, args)
     if args.json:
