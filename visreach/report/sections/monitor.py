@@ -1,0 +1,98 @@
+"""Where a runtime monitor fires (the `monitored` policy's `monitor_fires` diagnostic), how it was
+measured when trained, and the tubes beside it (docs/mitigation.md)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ...analysis.failures import on_grid
+from .. import html as H
+from .. import plots
+from ..figures import slice_of
+from ..model import SectionBuilder, Sketchbook
+
+HEADING = "Runtime monitor"
+FIRES = "monitor_fires"
+
+
+def _trained(variant) -> dict | None:
+    """The classifier's training record (train-monitor writes it beside the weights), when readable."""
+    config = getattr(getattr(variant, "policy", None), "config", None)
+    path = getattr(config, "classifier", None)
+    if not path:
+        return None
+    try:
+        return json.loads(Path(path).with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _fires_map(d, others: dict, axes, at, title):
+    plt = plots._plt()
+    g = d.sample_grid
+    X, Y = np.meshgrid(g.axis(axes[0]).nodes, g.axis(axes[1]).nodes, indexing="ij")
+    fires = slice_of(np.asarray(d.diagnostics[FIRES], dtype=float), g, axes, at)
+    fig, ax = plt.subplots(figsize=(6.2, 4.6), dpi=100)
+    ax.pcolormesh(X, Y, fires, cmap="Greys", vmin=0, vmax=1.6, shading="nearest")
+    tx, ty = np.meshgrid(d.grid.axis(axes[0]).nodes, d.grid.axis(axes[1]).nodes, indexing="ij")
+    handles = []
+    from matplotlib.lines import Line2D
+
+    for i, (name, data) in enumerate({d.name: d, **others}.items()):
+        tube = slice_of(on_grid(data, d.grid).astype(float), d.grid, axes, at)
+        colour = plots.COLOURS[i % len(plots.COLOURS)]
+        if tube.any() and not tube.all():
+            ax.contour(tx, ty, tube, levels=[0.5], colors=[colour], linewidths=1.5)
+        handles.append(Line2D([], [], color=colour, label=f"{name} tube"))
+    ax.set_xlabel(plots.axis_label(g.axis(axes[0])))
+    ax.set_ylabel(plots.axis_label(g.axis(axes[1])))
+    shown = plots.at_text(g, plots._nodes_at(g, axes, at))
+    ax.set_title(f"{title} (grey: the monitor fires)" + (f"\nat {shown}" if shown else ""), fontsize=10)
+    ax.legend(handles=handles, fontsize=8, loc="upper right")
+    fig.tight_layout()
+    return plots.png(fig)
+
+
+def build(ctx) -> list:
+    monitored = {n: d for n, d in ctx.datas.items() if FIRES in d.diagnostics}
+    if not monitored:
+        return []
+    book = Sketchbook(ctx.log)
+    parts, out = [], {}
+    for name, d in monitored.items():
+        fires = np.asarray(d.diagnostics[FIRES]) > 0.5
+        others = {n: o for n, o in ctx.datas.items() if n != name and FIRES not in o.diagnostics}
+        entry = {"fires_fraction": float(fires.mean()), "tube_volume_fraction": d.volume_fraction,
+                 "against": {}, "trained": _trained(d.variant)}
+        rows = [[name + " (monitored)", f"{d.volume_fraction:.2%}", "-", "-"]]
+        for n, o in others.items():
+            fails = on_grid(o, d.sample_grid)
+            on_fail = float(fires[fails].mean()) if fails.any() else None
+            on_safe = float(fires[~fails].mean()) if (~fails).any() else None
+            entry["against"][n] = {"tube_volume_fraction": o.volume_fraction, "fires_where_it_fails": on_fail,
+                                   "fires_where_it_is_safe": on_safe}
+            rows.append([n, f"{o.volume_fraction:.2%}", "-" if on_fail is None else f"{on_fail:.1%}",
+                         "-" if on_safe is None else f"{on_safe:.1%}"])
+        parts.append(f"<h3>{H.esc(name)}</h3><p>The fallback acted at {fires.mean():.1%} of the sampled states.</p>")
+        trained = entry["trained"]
+        if trained and trained.get("held_out"):
+            h = trained["held_out"]
+            parts.append(f"<p>When trained ({H.esc(trained.get('data', '?'))}), on {trained.get('held_out_records')} "
+                         f"held-out records at threshold {h['threshold']:g}: precision {h['precision']:.3f}, recall "
+                         f"{h['recall']:.3f}; it fired on {h['fires_on_safe']:.1%} of the held-out safe states.</p>")
+        parts.append(H.table(["variant", "tube volume", "monitor fires where this tube fails",
+                              "fires where it is safe"], rows, (1,)))
+        for k, (axes, at) in enumerate(ctx.slices):
+            html, _ = book.draw(f"monitor_{name}_{k}", f"where the monitor of {name} fires", "",
+                                _fires_map, d, others, axes, at, f"{ctx.name} / {name}")
+            parts.append(html)
+        out[name] = entry
+    parts.insert(0, "<p>The sampled states are those of the field, some of which the classifier may have been "
+                 "trained on; its own held-out measurement is the one from training.</p>")
+    return [book.section("monitor", HEADING, "".join(parts), {"monitor": out})]
+
+
+BUILDER = SectionBuilder("monitor", HEADING, build, {"monitor": {}})
