@@ -95,9 +95,11 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
                 if name not in loops:
                     loops[name] = open_loop(datas[name].variant)
             j = explain_mode(fs, m, datas, folder, options, log=log, loops=loops, fill_variant=fill_variant)
-            if not j.get("reused"):
+            drawn = j.get("figures") or {}
+            if not j.get("reused") or not all((folder / f).exists() for f in drawn.values()) or not drawn:
                 j["figures"] = write_figures(folder, j)
-                (folder / f"{j['tag']}.json").write_text(json.dumps(j, indent=2) + "\n")
+                stored = {k: v for k, v in j.items() if k != "reused"}
+                (folder / f"{j['tag']}.json").write_text(json.dumps(stored, indent=2) + "\n")
             results.append(j)
     except KeyboardInterrupt:
         click.echo(f"\ninterrupted: the {len(results)} finished explanation(s) are kept in {folder}", err=True)

@@ -68,7 +68,7 @@ def blend_figure(j: dict) -> bytes | None:
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(8.4, 3.0), dpi=100)
     a1.plot(b["weights"], b["frame_error"], "o-", color="#0072B2", ms=4)
-    a1.set_xlabel(f"blend weight of the replacement ({j['options']['fill']}) over {j['region']}")
+    a1.set_xlabel(f"blend weight of the {j['options']['fill']} fill\nover {j['region']}")
     a1.set_ylabel(j.get("error_kind", "error"))
     a1.set_title("error at the chosen frames", fontsize=9)
     a1.grid(alpha=0.3)
