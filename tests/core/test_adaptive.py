@@ -158,3 +158,18 @@ def test_reach_avoid_on_a_periodic_axis(tmp_path):
     differ = adaptive.failing != uniform.failing
     edge = boundary(uniform.solution.value, uniform.variant.grid)
     assert not (differ & ~edge).any() and differ.sum() <= 0.01 * differ.size, int(differ.sum())
+
+
+def test_a_wider_band_or_a_finer_start_renders_only_what_is_new(tmp_path):
+    out = tmp_path / "out"
+    (narrow,) = verify(load_spec(spec(tmp_path, ADAPTIVE.replace("band: 2", "band: 1"), "narrow.yaml")), out,
+                       workers=1, log=lambda m: None)
+    (wide,) = verify(load_spec(spec(tmp_path, ADAPTIVE.replace("band: 2", "band: 3"), "wide.yaml")), out,
+                     workers=1, log=lambda m: None)
+    assert wide.levels[0]["rendered"] == 0
+    assert len(narrow.levels) > 1
+    for level in wide.levels[1:]:  # the narrow band's batches are reused; only the wider rim is new
+        assert level["rendered"] < level["observations"]
+    (finer,) = verify(load_spec(spec(tmp_path, ADAPTIVE.replace("x: 9, th: 9", "x: 17, th: 17"), "finer.yaml")), out,
+                      workers=1, log=lambda m: None)
+    assert finer.levels[0]["sample_grid"] == {"x": 17, "th": 17} and finer.levels[0]["rendered"] == 0
