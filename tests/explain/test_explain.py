@@ -154,3 +154,17 @@ def test_fill_from_another_variants_images(plugins, tmp_path_factory, capsys):
     for j in done:
         assert j["options"]["fill_from"] == "clean"
         assert iou(Rect(*j["region"]), DISTRACTOR) >= 0.5 and j["caused"], j["evidence"]
+
+
+def test_an_unconfirmed_mode_is_tried_from_its_other_cells_and_not_explained(distractor_run, capsys):
+    """Mode 2 of the distractor run (two cells): neither cell fails with the real closed loop, so it is
+    not a finding; both are tried, as the report's confirmation tries them, and nothing else is spent."""
+    spec, run = distractor_run
+    explain(capsys, spec, run, "--variant", "nominal", "--mode", "2", "--no-report")
+    (j,) = [j for j in stored(run) if j["mode"] == 2]
+    assert j["status"] == "not confirmed" and j["verdict"] is None and "counterfactual" not in j
+    assert j["starts_tried"] == 2 and j["renders"] == 2 * 80  # one 8 s rollout at 10 frames/s per cell
+    report = json.loads((run / "report.json").read_text())
+    (fs,) = [f for f in report["failure_sets"] if f["key"] == "vision:nominal"]
+    assert 2 in fs["unconfirmed"]
+    assert all(r["mode"] != 2 for r in report["explanations"] or [])  # the section lists findings only

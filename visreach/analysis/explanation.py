@@ -51,10 +51,10 @@ class Options:
 
 
 class Budget:
-    def __init__(self, renders: int, seconds: float, counters):
+    def __init__(self, renders: int, seconds: float, counters, spent: int = 0):
         self.renders, self.seconds, self.counters = renders, seconds, counters
         self.t0 = time.perf_counter()
-        self.start = self.used()
+        self.start = self.used() - spent  # renders already spent on this mode (confirming its start)
 
     def used(self) -> int:
         return sum(c.renders for c in self.counters)
@@ -135,16 +135,27 @@ def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options
     loops = {} if loops is None else loops
     own = not loops
     try:
-        start, tried, spent = confirming_start(actual, reference, starts or [dict(mode.representative)], loops,
-                                               options.dt)
-        out = explain_state(actual, reference, start, estimate_map(datas[actual.name]), options, log, loops,
-                            label=f"{actual.name} M{mode.id}", fill_variant=fill_variant)
+        starts = starts or [dict(mode.representative)]
+        args = (estimate_map(datas[actual.name]), options, log, loops, f"{actual.name} M{mode.id}", fill_variant)
+        out = explain_state(actual, reference, starts[0], *args)
+        tried = 1
+        steps = int(np.ceil(actual.spec.analysis.horizon / options.dt - 1e-9))
+        room = (options.max_renders - out["renders"]) // steps - 1  # leave room for the explanation itself
+        if out["status"] == "not confirmed" and len(starts) > 1 and room >= 1:
+            others = starts[1:1 + room]
+            start, hit, spent = confirming_start(actual, reference, others, loops, options.dt)
+            tried += len(others)
+            if hit:
+                out = explain_state(actual, reference, start, *args, spent=out["renders"] + spent)
+            else:
+                out["renders"] += spent
+                out["evidence"].append(f"nor from {len(others)} other cell(s) of the mode")
     finally:
         if own:
             for loop, _ in loops.values():
                 loop.close()
-    out.update({"set": fs.key, "mode": mode.id, "representative": dict(mode.representative), "start": start,
-                "starts_tried": tried, "renders": out["renders"] + spent})
+    out.update({"set": fs.key, "mode": mode.id, "representative": dict(mode.representative),
+                "starts_tried": tried})
     out.update({"key": key, "tag": tag})
     arrays = out.pop("_arrays")
     np.savez_compressed(folder / f"{tag}.npz", **arrays)
@@ -155,25 +166,23 @@ def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options
     return out
 
 
-def confirming_start(actual, reference, starts: list[dict], loops: dict, dt: float) -> tuple[dict, int, int]:
+def confirming_start(actual, reference, starts: list[dict], loops: dict, dt: float) -> tuple[dict, bool, int]:
     """The first start state where `actual` fails and `reference` succeeds (all tried in one batched
-    rollout per variant when there are several), else the first one; how many were tried; renders."""
+    rollout per variant), else the first one; whether one did; the renders it cost."""
     for v in (actual, reference):
         if v.name not in loops:
             loops[v.name] = open_loop(v)
-    if len(starts) == 1:
-        return starts[0], 1, 0
     x0 = np.array([[s[n] for n in actual.system.states] for s in starts])
     horizon = actual.spec.analysis.horizon
     before = loops[actual.name][1].renders
     fails = loops[actual.name][0].rollout(x0, horizon, dt, hold=True).failed
     safe = ~loops[reference.name][0].rollout(x0, horizon, dt, hold=True).failed
     hit = np.flatnonzero(fails & safe)
-    return starts[int(hit[0]) if len(hit) else 0], len(starts), loops[actual.name][1].renders - before
+    return starts[int(hit[0]) if len(hit) else 0], len(hit) > 0, loops[actual.name][1].renders - before
 
 
 def explain_state(actual, reference, state: dict, estimates: dict, options: Options = Options(), log=print,
-                  loops: dict | None = None, label: str | None = None, fill_variant=None) -> dict:
+                  loops: dict | None = None, label: str | None = None, fill_variant=None, spent: int = 0) -> dict:
     """The explanation of the failure of `actual` from one start state, against `reference`; not stored.
     `estimates` maps the policy's diagnostics to the states they estimate; `loops` (variant name ->
     open_loop) lets several explanations share one sensor and policy; `fill_variant` gives the images
@@ -186,14 +195,15 @@ def explain_state(actual, reference, state: dict, estimates: dict, options: Opti
             loops[v.name] = open_loop(v)
     try:
         return _explain(actual, reference, state, estimates, loops, options, log, label or actual.name,
-                        fill_variant)
+                        fill_variant, spent)
     finally:
         if own:
             for loop, _ in loops.values():
                 loop.close()
 
 
-def _explain(actual, reference, state, estimates, loops, options: Options, log, label: str, fill_variant) -> dict:
+def _explain(actual, reference, state, estimates, loops, options: Options, log, label: str, fill_variant,
+             spent: int = 0) -> dict:
     loop_a, count_a = loops[actual.name]
     loop_r, count_r = loops[reference.name]
     loop_f, count_f = loops[fill_variant.name]
@@ -202,7 +212,7 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
     counters = [count_a] + ([] if state_reference else [count_r])  # a state sensor renders nothing
     if options.fill == "reference" and count_f not in counters:
         counters.append(count_f)
-    budget = Budget(options.max_renders, options.max_seconds, counters)
+    budget = Budget(options.max_renders, options.max_seconds, counters, spent)
     horizon = actual.spec.analysis.horizon
     steps = int(np.ceil(horizon / options.dt - 1e-9))
     out = {"variant": actual.name, "reference": reference.name, "start": dict(state), "options": options.to_json(),

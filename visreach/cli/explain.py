@@ -51,6 +51,7 @@ def _mode_id(text: str | None) -> int | None:
 def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_renders, max_seconds, seed, rebuild, overrides, quiet):
     """Which image region causes each failure mode: occlusion maps, then masked re-simulation."""
     from ..analysis.data import from_h5, reference_of
+    from ..analysis.confirm import TRIES, candidates
     from ..analysis.explanation import Options, explain_mode
     from ..analysis.failures import failure_sets, find_modes
     from ..analysis.trajectories import open_loop
@@ -94,7 +95,9 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
             for name in (fs.actual, fs.reference):
                 if name not in loops:
                     loops[name] = open_loop(datas[name].variant)
-            j = explain_mode(fs, m, datas, folder, options, log=log, loops=loops, fill_variant=fill_variant)
+            starts = candidates(fs, m, TRIES, seed)  # the report's confirmation rule: the same cells
+            j = explain_mode(fs, m, datas, folder, options, log=log, loops=loops, starts=starts,
+                             fill_variant=fill_variant)
             drawn = j.get("figures") or {}
             if not j.get("reused") or not all((folder / f).exists() for f in drawn.values()) or not drawn:
                 j["figures"] = write_figures(folder, j)

@@ -118,8 +118,8 @@ def stored_explanations(run: Path) -> dict[tuple[str, int], dict]:
 
 
 def explanation_section(run: Path, report: dict, spec_file: str | None = None) -> tuple[list, str] | None:
-    """(json rows, html) for the report: every vision mode's verdict, where `visreach explain`
-    stored one for the same representative; the command to run where it did not."""
+    """(json rows, html) for the report: every confirmed vision mode's verdict, where `visreach
+    explain` stored one for the same representative; the command to run where it did not."""
     found = stored_explanations(run)
     rows, parts = [], []
     folder = Path(run) / "explain"
@@ -127,6 +127,8 @@ def explanation_section(run: Path, report: dict, spec_file: str | None = None) -
         if fs.get("kind") != "vision":
             continue
         for m in fs.get("modes", []):
+            if m.get("status") == "unconfirmed":
+                continue  # not a finding (no rollout from its cells fails where the reference succeeds)
             j = found.get((fs["key"], int(m["id"])))
             if j is not None and j.get("representative") != m.get("representative"):
                 j = None  # made for an earlier run of this folder
@@ -149,6 +151,12 @@ def _mode_html(j: dict, folder: Path) -> str:
     cls = "bad" if j.get("caused") else "ok"
     head = f"<h3>{H.esc(j['variant'])} M{j['mode']}: " + (
         f'<span class="{cls}">{H.esc(verdict)}</span>' if verdict else H.esc(j.get("status", ""))) + "</h3>"
+    start = j.get("start") or j.get("representative") or {}
+    ro = j.get("rollout") or {}
+    lead = (f"<p>From {H.esc(H.state_text(start))}"
+            + (f" ({j.get('starts_tried')} of the mode's cells tried)" if j.get("starts_tried", 1) > 1 else "")
+            + (f": {H.esc(j['variant'])} fails at t = {ro['failure_time_s']:.1f} s, {H.esc(j['reference'])} "
+               "succeeds." if ro.get("failed") and ro.get("failure_time_s") is not None else ".") + "</p>")
     ev = "".join(f"<li>{H.esc(e)}</li>" for e in j.get("evidence", []))
     cost = (f"<p>{j.get('renders', 0)} renders, {j.get('seconds', 0):.1f} s (budget {j['budget']['renders']} renders, "
             f"{j['budget']['seconds']:g} s); error measured: {H.esc(j.get('error_kind', '-'))}.</p>")
@@ -161,4 +169,4 @@ def _mode_html(j: dict, folder: Path) -> str:
         path = folder / f"{j['tag']}_{kind}.png"
         if path.exists():
             figs.append(H.img(path.read_bytes(), f"{kind} {j['tag']}", caption))
-    return head + (f"<ul>{ev}</ul>" if ev else "") + cost + "".join(figs)
+    return head + lead + (f"<ul>{ev}</ul>" if ev else "") + cost + "".join(figs)
