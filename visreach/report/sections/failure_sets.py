@@ -142,7 +142,8 @@ def _html(j: dict, figs: dict, grid) -> str:
                      H.state_text(m["representative"], grid), f"{m['depth_cells']:.1f}",
                      H.Raw("<br>".join(outcomes) or "-"), H.Raw(f'<span class="{cls}">{word}</span>{tries}')])
     parts.append(H.table(["mode", "cells", "of grid", "of set", "bounding box", "representative (most interior)",
-                          "depth [cells]", "closed loop from the representative", "rollout check"], rows, (1, 2, 3, 6)))
+                          "depth [cells]", "closed loop from the rollout start (the representative, or the cell "
+                          "that confirmed)", "rollout check"], rows, (1, 2, 3, 6)))
     thin = [f"M{m['id']}" for m in j["modes"] if m["depth_cells"] <= 1.0]
     if thin:
         parts.append(f'<p class="note">{", ".join(thin)}: one cell thick at this grid\'s resolution, so the '
