@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import __version__
 from ..core.errors import UserError
-from .attribution import (FILLS, Filler, Frames, boxes, control_box, fit_region, iou, occlusion_map, paint,
+from .attribution import (FILLS, Filler, Frames, boxes, control_box, fit_region, occlusion_map, paint,
                           pick_frames, policy_error, rect_json)
 from .data import estimate_map
 from .perturb import Rect
@@ -387,8 +387,3 @@ def _verdict(evidence: list, region, cf: dict, ctl: dict | None) -> tuple[str, b
 
 def _state_text(state: dict) -> str:
     return ", ".join(f"{k} = {v:.3g}" for k, v in state.items())
-
-
-def region_iou(explanation: dict, box: Rect) -> float:
-    r = explanation.get("region")
-    return 0.0 if r is None else iou(Rect(*r), box)
