@@ -120,7 +120,8 @@ def tube(args):
 HYPOTHESES = {
     # the closed glass door at x = 9 in the partition y = 7.6: the floor behind it is seen through it
     "glass-door": ((9.0, 6.85, 1.5707963267948966, 0.3, 0.0), ["sensor.config.show_glass=true"]),
-    # the recess by the shelf and cabinet against the dark east wall, facing that wall
+    # the recess by the shelf and cabinet against the dark east wall, facing it 0.6 m out (the docs
+    # quote a first try from (15.1, 9.45), 0.22 m out, where every policy crashed, the expert too)
     "recess": ((14.6, 9.3, 0.0, 0.3, 0.0), ["sensor.config.materials.accent=[0.80, 0.78, 0.72]"]),
     # past the chair by the square table (a chair's legs with floor between them), towards the goal
     "thin-obstacles": ((11.3, 12.3, -1.5707963267948966, 0.3, 0.0), ["sensor.config.materials.chair_red=[0.9, 0.9, 0.1]"]),
