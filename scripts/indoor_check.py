@@ -137,6 +137,8 @@ def hypotheses(args):
     if images:
         images.mkdir(parents=True, exist_ok=True)
     for name, (x0, ablation) in HYPOTHESES.items():
+        if args.only and name not in args.only:
+            continue
         row = [name, f"start {x0}"]
         for label, overrides, variant in (("camera", [], "base"), ("ablated camera", ablation, "base"),
                                           ("expert", [], "ideal")):
@@ -203,6 +205,7 @@ def main():
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
         if name == "hypotheses":
             p.add_argument("--images", help="folder for the first and last camera images of each rollout")
+            p.add_argument("--only", action="append", choices=sorted(HYPOTHESES), help="run only these")
     args = ap.parse_args()
     {"reach": reach, "doomed": doomed, "tube": tube, "hypotheses": hypotheses,
      "summary": summary}[args.what](args)
