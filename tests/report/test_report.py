@@ -138,12 +138,11 @@ def test_the_reference_is_what_the_spec_declares(weak_run, weak_spec, tmp_path):
     from visreach.core.loader import load_spec
     from visreach.report.write import write_report_from_run
 
-    from conftest import COARSE
-
     loaded, results, out = weak_run
+    coarse = list(loaded.overrides)  # the grid the fixture's run was made on
     run = tmp_path / "run"
     shutil.copytree(out, run)
-    swapped = load_spec(weak_spec, COARSE + ["report.reference=nominal"])
+    swapped = load_spec(weak_spec, coarse + ["report.reference=nominal"])
     write_report_from_run(swapped, run, log=lambda m: None, simulate=False)
     report = json.loads((run / "report.json").read_text())
     assert [s["key"] for s in report["failure_sets"]] == ["vision:ideal"]
@@ -152,7 +151,7 @@ def test_the_reference_is_what_the_spec_declares(weak_run, weak_spec, tmp_path):
 
     renamed = tmp_path / "renamed.yaml"  # the same two systems, neither named ideal
     renamed.write_text(weak_spec.read_text().replace("\n  ideal:", "\n  strong:"))
-    alone = load_spec(renamed, COARSE)
+    alone = load_spec(renamed, coarse)
     assert alone.reference is None and "report.reference" in alone.reference_note
     from visreach.analysis.data import from_results
     from visreach.report.write import write_report_from

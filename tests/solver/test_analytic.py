@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PRESET_OF, SCHEMES, constant_field, grid2, mesh, problem, run
+from solver_helpers import PRESET_OF, SCHEMES, constant_field, grid2, mesh, problem, run
 
 from visreach.core.grid import Axis, Grid
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SCHEMES, constant_field, grid2, mesh, problem, run
+from solver_helpers import SCHEMES, constant_field, grid2, mesh, problem, run
 from pydantic import ValidationError
 
 from visreach.core.errors import UserError

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PRESET_OF, SCHEMES, problem, run
+from solver_helpers import PRESET_OF, SCHEMES, problem, run
 
 from visreach.core.errors import UserError
 from visreach.core.grid import Axis, Grid

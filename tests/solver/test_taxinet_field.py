@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import mesh, problem, run
+from solver_helpers import mesh, problem, run
 
 from visreach.core.grid import Axis, Grid
 
