@@ -123,6 +123,8 @@ HYPOTHESES = {
     # the recess by the shelf and cabinet against the dark east wall, facing it 0.6 m out (the docs
     # quote a first try from (15.1, 9.45), 0.22 m out, where every policy crashed, the expert too)
     "recess": ((14.6, 9.3, 0.0, 0.3, 0.0), ["sensor.config.materials.accent=[0.80, 0.78, 0.72]"]),
+    # from the recess start the camera run hits the chair south of the square table: is it the chair's look?
+    "chair-on-the-way": ((14.6, 9.3, 0.0, 0.3, 0.0), ["sensor.config.materials.chair_red=[0.9, 0.9, 0.1]"]),
     # past the chair by the square table (a chair's legs with floor between them), towards the goal
     "thin-obstacles": ((11.3, 12.3, -1.5707963267948966, 0.3, 0.0), ["sensor.config.materials.chair_red=[0.9, 0.9, 0.1]"]),
 }
