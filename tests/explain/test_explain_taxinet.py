@@ -1,0 +1,43 @@
+"""`visreach explain` on TaxiNet with the real renderer and the shipped network, on a small grid:
+every mode it confirms gets a verdict within the budget, with its maps and blend sweep."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from visreach.cli.main import main
+from visreach.core.engine import verify
+from visreach.core.loader import load_spec
+
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+SMALL = ["system.states.px.points=23", "system.states.py.points=4", "system.states.theta.points=21",
+         "analysis.sample_points.px=12", "analysis.sample_points.py=4", "analysis.sample_points.theta=11"]
+VERDICTS = ("caused by region [", "no single region explains it")
+
+
+@pytest.mark.slow
+def test_every_confirmed_taxinet_mode_gets_a_verdict(tmp_path, capsys):
+    loaded = load_spec(SPECS / "taxinet.yaml", SMALL)
+    loaded.variants.pop("night")
+    verify(loaded, tmp_path / "run", workers=1, log=lambda m: None)
+    main(["explain", str(SPECS / "taxinet.yaml"), "--run", str(tmp_path / "run"), "--no-report",
+          "--max-renders", "1500"])
+    out = capsys.readouterr().out
+    assert "budget per mode 1500 renders" in out
+    found = [json.loads(p.read_text()) for p in sorted((tmp_path / "run" / "explain").glob("*.json"))]
+    assert found
+    explained = [j for j in found if j["status"] == "explained"]
+    assert explained, [(j["mode"], j["status"], j["evidence"]) for j in found]
+    for j in found:
+        assert j["renders"] <= 1500
+    for j in explained:
+        assert j["rollout"]["failed"] and not j["reference_rollout"]["failed"]
+        assert j["verdict"].startswith(VERDICTS)
+        assert j["error_kind"] == "estimate error"  # TinyTaxiNet declares its estimates of px and theta
+        assert all(set(f["estimate_errors"]) == {"cte", "he"} for f in j["frames"])
+        if j["region"] is not None:
+            x0, y0, x1, y1 = j["region"]
+            assert 0 <= x0 < x1 <= 256 and 0 <= y0 < y1 <= 128  # a box in the 256x128 camera image
+            assert (tmp_path / "run" / "explain" / j["figures"]["blend"]).exists()
+        assert (tmp_path / "run" / "explain" / j["figures"]["map"]).exists()
