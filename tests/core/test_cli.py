@@ -109,14 +109,17 @@ def test_render_state_sensor_reports_the_observation(tmp_path):
 
 
 def test_listing_plugins_and_validating_import_no_heavy_package():
-    """Start-up stays fast: registration and validating a state-only spec import neither torch, SAPIEN nor matplotlib."""
+    """Start-up stays fast: registration and validating the shipped specs (state-only, and camera
+    ones with their networks' weights) import neither torch, SAPIEN nor matplotlib."""
     code = ("import sys; from visreach.cli.main import main\n"
-            "for argv in (['plugins'], ['validate', sys.argv[1]]):\n"
+            "for argv in (['plugins'], *(['validate', spec] for spec in sys.argv[1:])):\n"
             "    try: main(argv)\n"
             "    except SystemExit as exc: assert not exc.code, exc.code\n"
             "print(sorted(m for m in ('torch', 'sapien', 'matplotlib') if m in sys.modules))")
-    r = subprocess.run([sys.executable, "-c", code, str(SPECS / "taxinet-ideal.yaml")], capture_output=True, text=True)
+    specs = [str(SPECS / name) for name in ("taxinet-ideal.yaml", "taxinet.yaml", "waypoint-nav.yaml")]
+    r = subprocess.run([sys.executable, "-c", code, *specs], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+    assert r.stdout.count(": valid.") == 3, r.stdout
     assert r.stdout.strip().splitlines()[-1] == "[]"
 
 

@@ -85,3 +85,11 @@ def test_shipped_weights_and_metadata():
         assert e["waypoint_rmse_m"] < 0.8 * e["baseline_zero_waypoint_rmse_m"], (split, e)
     policy = WaypointNavPolicy(_config(WEIGHTS), make_system())
     assert policy.image_hw == (64, 64)
+
+
+def test_validate_checks_weights_against_the_network_s_own_shapes():
+    """`architecture.state_shapes` (what validate checks a file against, without torch) is the
+    state_dict of the network verify builds."""
+    from visreach.plugins.policies.waypoint_nav.architecture import state_shapes
+
+    assert {k: tuple(v.shape) for k, v in WaypointNet().state_dict().items()} == state_shapes()

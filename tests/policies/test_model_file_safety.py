@@ -222,6 +222,50 @@ def test_a_pickled_network_is_refused_as_a_model_and_as_weights(tmp_path, capsys
     validate_and_verify_refuse(tmp_path, capsys, TORCH_ESTIMATOR.format(file="raw.pt"), marker, r"raw\.pt is not a TorchScript archive")
 
 
+def test_weights_check_without_torch_accepts_what_a_weights_only_load_accepts(tmp_path):
+    """validate reads a state_dict with its own unpickler, without torch: it accepts the files
+    torch.load(weights_only=True) accepts, sees their values (NaN in any float type), and refuses any
+    other name in the pickle, naming the file and the name, before anything runs."""
+    from visreach.plugins.policies.estimator.weights import check_weights
+    from visreach.plugins.policies.tiny_taxinet.architecture import state_shapes
+    from visreach.plugins.policies.tiny_taxinet.network import TinyTaxiNet
+
+    what = "policy.config.weights: the weights file"
+    state = TinyTaxiNet().state_dict()
+    for dtype in (torch.float32, torch.float16, torch.bfloat16, torch.float64):
+        cast = {k: v.to(dtype).clone() for k, v in state.items()}
+        torch.save(cast, tmp_path / "ok.pt")
+        torch.load(tmp_path / "ok.pt", weights_only=True)
+        assert check_weights(tmp_path / "ok.pt", state_shapes(), "TinyTaxiNet", what)
+        cast["net.2.weight"] = cast["net.2.weight"].t()[:3, :4].t()  # a strided view, 3 x 4 of the 8 x 16
+        cast["net.2.weight"][1, 2] = float("nan")
+        torch.save(cast, tmp_path / "nan.pt")
+        with pytest.raises(UserError, match=r"nan\.pt does not match .* net\.2\.weight has shape \[4, 3\]"):
+            check_weights(tmp_path / "nan.pt", state_shapes(), "TinyTaxiNet", what)
+        cast["net.2.weight"] = torch.full((8, 16), float("nan"), dtype=dtype)
+        torch.save(cast, tmp_path / "nan.pt")
+        with pytest.raises(UserError, match=r"nan\.pt has non-finite values \(NaN or inf\) in net\.2\.weight"):
+            check_weights(tmp_path / "nan.pt", state_shapes(), "TinyTaxiNet", what)
+
+    marker = tmp_path / "marker"
+    torch.save({**state, "net.0.bias": Payload(marker)}, tmp_path / "evil.pt")
+    with pytest.raises(pickle.UnpicklingError):
+        torch.load(tmp_path / "evil.pt", weights_only=True)  # torch refuses it too
+    with pytest.raises(UserError, match=r"evil\.pt cannot be read as torch weights: it holds objects other than "
+                                        r"tensors \((__builtin__|builtins)\.exec\)"):
+        check_weights(tmp_path / "evil.pt", state_shapes(), "TinyTaxiNet", what)
+    assert not marker.exists()
+    # a storage that does not hold the tensor it is said to
+    torch.save(state, tmp_path / "short.pt")
+    rewrite(tmp_path / "short.pt", tmp_path / "cut.pt", lambda name, data: data[:8] if name == "data/0" else data)
+    with pytest.raises(UserError, match=r"cut\.pt cannot be read as torch weights: it holds .*reaches past its storage"):
+        check_weights(tmp_path / "cut.pt", state_shapes(), "TinyTaxiNet", what)
+    # not a zip archive: left to torch (its legacy format), which refuses this one
+    (tmp_path / "raw.pt").write_bytes(pickle.dumps(Payload(marker)))
+    assert not check_weights(tmp_path / "raw.pt", state_shapes(), "TinyTaxiNet", what)
+    assert not marker.exists()
+
+
 def test_validate_loads_no_torchscript(tmp_path, monkeypatch):
     """validate checks a TorchScript file's format only: torch.jit.load is never called."""
     torch.jit.save(torch.jit.script(Net()), tmp_path / "net.pt")

@@ -278,3 +278,35 @@ def test_both_policies_register_through_pluggy():
 
     assert reg.get("policies", "tiny-taxinet").cls is TinyTaxiNetPolicy
     assert reg.get("policies", "torch-estimator").cls is TorchEstimatorPolicy
+
+
+def test_validate_checks_weights_against_the_network_s_own_shapes():
+    """`architecture.state_shapes` (what validate checks a file against, without torch) is the
+    state_dict of the network verify builds."""
+    from visreach.plugins.policies.tiny_taxinet.architecture import state_shapes
+    from visreach.plugins.policies.tiny_taxinet.network import TinyTaxiNet
+
+    assert {k: tuple(v.shape) for k, v in TinyTaxiNet().state_dict().items()} == state_shapes()
+
+
+@pytest.mark.parametrize("shape, dtype, crop", [
+    ((128, 256, 3), "uint8", None), ((32, 64, 1), "float32", (0, 0, 16, 16)), ((32, 64, 4), "uint8", None),
+    ((3,), "float64", None), ((32, 64, 2), "uint8", None), ((32, 64, 3), "uint8", (0, 0, 80, 8)),
+])
+def test_validate_s_input_check_agrees_with_running_the_network(tmp_path, net, shape, dtype, crop):
+    """validate checks the sensor's shape against the preprocessing without torch; it refuses exactly
+    what running a dummy observation through the built policy refuses, with the same message."""
+    config = TinyTaxiNetPolicy.Config(weights="net.pt", crop=crop)
+    sys_ = system(tmp_path)
+
+    def outcome(call):
+        try:
+            call()
+            return None
+        except UserError as exc:
+            return str(exc)
+
+    static = outcome(lambda: TinyTaxiNetPolicy.check_observation(config, sys_, shape, dtype))
+    ran = outcome(lambda: TinyTaxiNetPolicy(config, sys_).encode(np.zeros((1, *shape), dtype=dtype)))
+    assert static == ran
+    assert (static is None) == (shape[-1] in (1, 3, 4) and len(shape) == 3 and crop != (0, 0, 80, 8))

@@ -24,6 +24,7 @@ from visreach.core.contracts import System
 from visreach.core.errors import UserError
 
 from .pt2 import inspect_pt2
+from .weights import shape_problems
 
 Format = Literal["torchscript", "pt2", "onnx"]
 WHAT = "policy.config.model: the model file"
@@ -235,16 +236,7 @@ def load_state_dict(path: Path, module, what: str = "the weights file"):
             "tensors saved with torch.save(net.state_dict(), path))"
         )
     expected = module.state_dict()
-    missing = [k for k in expected if k not in state]
-    unexpected = [k for k in state if k not in expected]
-    problems = []
-    if missing:
-        problems.append("missing " + ", ".join(missing))
-    if unexpected:
-        problems.append("unexpected " + ", ".join(map(str, unexpected)))
-    for k, v in expected.items():
-        if k in state and tuple(state[k].shape) != tuple(v.shape):
-            problems.append(f"{k} has shape {list(state[k].shape)}, expected {list(v.shape)}")
+    problems = shape_problems({k: tuple(v.shape) for k, v in state.items()}, {k: tuple(v.shape) for k, v in expected.items()})
     if problems:
         raise UserError(
             f"{what} {path} does not match the {type(module).__name__} architecture: " + "; ".join(problems)

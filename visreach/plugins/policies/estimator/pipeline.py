@@ -39,6 +39,13 @@ def check_crop(crop: Crop, w: int, h: int, where: str = "policy.config.crop") ->
         )
 
 
+def check_image_shape(shape: tuple[int, ...], what: str) -> None:
+    if len(shape) != 4 or shape[-1] not in (1, 3, 4):
+        raise UserError(
+            f"{what}: expected images [B, H, W, 3] (or 1 or 4 channels), got an array of shape {tuple(shape)}"
+        )
+
+
 def valid_crop(crop):
     """Pydantic validator body: a crop box is (left, top, right, bottom) with left < right, top < bottom."""
     if crop is not None:

@@ -149,7 +149,8 @@ class EstimatorPolicy(Policy):
     @classmethod
     def check(cls, config, system: System) -> None:
         cls.compile(config, system)
-        _device(config.device)
+        if config.device != "cpu":  # torch is imported only to check another device
+            _device(config.device)
         cls.check_network(config, system)
 
     @classmethod

@@ -9,9 +9,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from visreach.core.errors import UserError
 
-from .pipeline import Crop, ImagePipeline, PreprocessName, check_crop  # noqa: F401  (PreprocessName: its names)
+from .pipeline import Crop, ImagePipeline, PreprocessName, check_crop, check_image_shape  # noqa: F401  (PreprocessName: its names)
 
 
 def as_images(observations: np.ndarray | torch.Tensor, what: str) -> torch.Tensor:
@@ -25,13 +24,6 @@ def as_images(observations: np.ndarray | torch.Tensor, what: str) -> torch.Tenso
     else:
         x = x.to(torch.float32)
     return x.permute(0, 3, 1, 2)
-
-
-def check_image_shape(shape: tuple[int, ...], what: str) -> None:
-    if len(shape) != 4 or shape[-1] not in (1, 3, 4):
-        raise UserError(
-            f"{what}: expected images [B, H, W, 3] (or 1 or 4 channels), got an array of shape {tuple(shape)}"
-        )
 
 
 def crop_images(x: torch.Tensor, crop: Crop | None) -> torch.Tensor:

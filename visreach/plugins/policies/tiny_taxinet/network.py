@@ -9,8 +9,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-LAYERS = (128, 16, 8, 8, 2)
-OUTPUTS = ("cte", "he")
+from .architecture import LAYERS, OUTPUTS  # noqa: F401  (OUTPUTS: imported from here)
 
 
 class TinyTaxiNet(nn.Module):

@@ -15,8 +15,12 @@ from visreach.core.contracts import System
 from visreach.core.errors import UserError
 from visreach.plugins.policies.estimator.models import load_state_dict, resolve_path
 from visreach.plugins.policies.estimator.policy import EstimatorConfig, EstimatorPolicy
+from visreach.plugins.policies.estimator.weights import check_weights
 
-from .network import OUTPUTS, TinyTaxiNet
+from .architecture import OUTPUTS, state_shapes
+from .preprocess import check_input
+
+WEIGHTS = "policy.config.weights: the weights file"
 
 
 class Gains(BaseModel):
@@ -62,8 +66,23 @@ class TinyTaxiNetPolicy(EstimatorPolicy):
 
     @classmethod
     def load_network(cls, config: TinyTaxiNetConfig, system: System):
+        from .network import TinyTaxiNet
+
         path = resolve_path(config.weights, system)
-        return load_state_dict(path, TinyTaxiNet(), what="policy.config.weights: the weights file"), str(path)
+        return load_state_dict(path, TinyTaxiNet(), what=WEIGHTS), str(path)
+
+    @classmethod
+    def check_network(cls, config: TinyTaxiNetConfig, system: System) -> None:
+        # read without torch (validate stays fast); a file only torch can read is loaded by it
+        path = resolve_path(config.weights, system)
+        if not check_weights(path, state_shapes(), "TinyTaxiNet", WEIGHTS):
+            cls.load_network(config, system)
+
+    @classmethod
+    def check_observation(cls, config: TinyTaxiNetConfig, system: System, shape: tuple[int, ...], dtype: str) -> None:
+        # The preprocessing turns any image that passes its checks into the 128 features the
+        # built-in architecture takes, so checking the image is checking the whole input.
+        check_input((1, *shape), tuple(config.crop) if config.crop is not None else None, cls.name)
 
     @classmethod
     def preprocess_of(cls, config) -> str:

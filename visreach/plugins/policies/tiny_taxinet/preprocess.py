@@ -7,33 +7,47 @@ uint8 RGB images [B, H, W, 3] -> grayscale -> crop -> resize to 256x128 (width x
 
 from __future__ import annotations
 
-import numpy as np
-import torch
+from typing import TYPE_CHECKING
 
-from visreach.plugins.policies.estimator.pipeline import LUMA, Crop, check_crop
-from visreach.plugins.policies.estimator.preprocess import check_image_shape, resize
+import numpy as np
+
+from visreach.plugins.policies.estimator.pipeline import LUMA, Crop, check_crop, check_image_shape
+
+if TYPE_CHECKING:
+    import torch
 
 SIZE = (256, 128)  # (width, height) after resizing
 BLOCK = 16  # block side, pixels
 BRIGHTEST = 16  # pixels averaged per block
 
 
+def check_input(shape: tuple[int, ...], crop: Crop | None, what: str) -> None:
+    """UserError unless images of `shape` ([B, H, W, C] or [B, H, W]) and the crop can be preprocessed."""
+    shape = (*shape, 1) if len(shape) == 3 else tuple(shape)
+    check_image_shape(shape, what)
+    if crop is not None:
+        check_crop(crop, shape[2], shape[1])
+
+
 def preprocess(
-    observations: np.ndarray | torch.Tensor, crop: Crop | None = None, what: str = "tiny-taxinet", chunk: int = 256
-) -> torch.Tensor:
+    observations: "np.ndarray | torch.Tensor", crop: Crop | None = None, what: str = "tiny-taxinet", chunk: int = 256
+) -> "torch.Tensor":
     """Images [B, H, W, 3] -> TinyTaxiNet features [B, 128] (float32), as the module docstring says.
 
     Vectorised over the batch (numpy partition over each block's 256 pixels), in chunks of `chunk`
     images so memory stays bounded.
     """
+    import torch
+
+    from visreach.plugins.policies.estimator.preprocess import resize
+
     if isinstance(observations, torch.Tensor):
         observations = observations.detach().cpu().numpy()
     arr = np.asarray(observations)
     if arr.ndim == 3:  # [B, H, W] grayscale
         arr = arr[..., None]
-    check_image_shape(arr.shape, what)
+    check_input(arr.shape, crop, what)
     if crop is not None:
-        check_crop(crop, arr.shape[2], arr.shape[1])
         left, top, right, bottom = crop
         arr = arr[:, top:bottom, left:right]
     scale = 1.0 / 255.0 if arr.dtype == np.uint8 else 1.0

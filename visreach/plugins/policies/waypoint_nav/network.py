@@ -13,9 +13,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-FEATURES = 64
-EXTRA = 6  # goal_x / 5, goal_y / 5, cos(bearing), sin(bearing), v / v_max, omega / omega_max
-OUTPUTS = ("wp_x", "wp_y", "wp_theta")
+from .architecture import EXTRA, FEATURES, OUTPUTS  # noqa: F401  (OUTPUTS: imported from here)
 
 
 class WaypointNet(nn.Module):

@@ -13,15 +13,17 @@ robot frame, plans the spline to it and returns the plan's first-step accelerati
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
-import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from visreach.core.contracts import Action, Policy, SpecPath, System
 from visreach.core.errors import UserError
 from visreach.plugins.policies.estimator import load_state_dict
+from visreach.plugins.policies.estimator.weights import check_weights
 
-from .network import FEATURES, OUTPUTS, WaypointNet
+from .architecture import FEATURES, OUTPUTS, state_shapes
 from .spline import Limits, first_controls
 
 
@@ -44,9 +46,13 @@ class WaypointNavConfig(BaseModel):
     limits: Limits = Field(default_factory=Limits, description="speed, turn-rate and acceleration limits of the planner")
 
 
-def load_network(path) -> WaypointNet:
-    net = load_state_dict(path, WaypointNet(), what="policy.config.weights: the weights file")
-    return net
+WEIGHTS = "policy.config.weights: the weights file"
+
+
+def load_network(path):
+    from .network import WaypointNet
+
+    return load_state_dict(path, WaypointNet(), what=WEIGHTS)
 
 
 class WaypointNavPolicy(Policy):
@@ -71,7 +77,9 @@ class WaypointNavPolicy(Policy):
                 f"waypoint-nav controls the linear and angular accelerations (a, alpha), two controls; "
                 f"the system has {len(system.controls)} ({', '.join(system.controls) or 'none'})"
             )
-        load_network(config.weights)
+        # read without torch (validate stays fast); a file only torch can read is loaded by it
+        if not check_weights(Path(config.weights), state_shapes(), "WaypointNet", WEIGHTS):
+            load_network(config.weights)
 
     def __init__(self, config: WaypointNavConfig, system: System):
         super().__init__(config, system)
@@ -82,6 +90,8 @@ class WaypointNavPolicy(Policy):
         self._cols = [system.states.index(n) for n in (s.x, s.y, s.theta, s.v, s.omega)]
 
     def encode(self, observations: np.ndarray) -> np.ndarray:
+        import torch
+
         obs = np.asarray(observations)
         if obs.ndim != 4 or obs.shape[-1] != 3:
             raise UserError(f"waypoint-nav needs RGB images [B, H, W, 3], got an array of shape {obs.shape}")
@@ -101,6 +111,8 @@ class WaypointNavPolicy(Policy):
         dx, dy = self.config.goal[0] - x, self.config.goal[1] - y
         c, s = np.cos(th), np.sin(th)
         goal = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+        import torch
+
         feats = np.asarray(features, dtype=np.float32).reshape(len(states), FEATURES)
         with torch.inference_mode():
             wp = self.net.waypoint(torch.from_numpy(feats), torch.from_numpy(goal.astype(np.float32)),
