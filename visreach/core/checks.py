@@ -19,7 +19,9 @@ from .errors import UserError
 from .expr import BatchFunction, ExpressionError
 from .grid import Grid
 from .sets import ProblemSets
-from .spec import Spec
+from .plugin_resolution import choose_plugin
+from .sets import obstacle_items
+from .spec import SetSourceRef, Spec
 
 # validate evaluates each set condition on the grid of the states it names, up to this many nodes
 # (about half a second); a larger one is checked when verify builds the grid.
@@ -142,3 +144,49 @@ def check_slices(spec: Spec, grid: Grid, where, out) -> None:
                 ax = grid.axis(n)
                 if not ax.lo <= v <= ax.hi:
                     out.add(where(path + ("at", n)), f"outside the grid's range [{ax.lo:g}, {ax.hi:g}]", v, True)
+
+
+def check_sets(spec: Spec, data: dict, system: System, grid: Grid, where, spec_dir, registry, out) -> list:
+    """Check every set; return the set-source choices of the obstacles, in order (None where one failed)."""
+    kind = spec.analysis.type
+    if kind in ("brt", "brs") and spec.failure is None:
+        out.add(where(("failure",)), f"analysis type {kind} needs a failure set, e.g. failure: abs(px) >= 10")
+    if kind == "brat" and spec.goal is None:
+        out.add(where(("goal",)), "analysis type brat needs a goal set, e.g. goal: (x-1)**2 + (y-2)**2 <= 0.3**2")
+    if kind != "brat" and (spec.goal is not None or spec.obstacles is not None):
+        out.add(where(("goal",) if spec.goal is not None else ("obstacles",)),
+                f"goal and obstacles are for analysis type brat, not {kind} (write goal: null or obstacles: null "
+                "in a variant to drop the main spec's)")
+    if kind == "brat" and spec.failure is not None:
+        out.add(where(("failure",)), "analysis type brat takes goal and obstacles, not failure (write failure: null "
+                "in a variant to drop the main spec's)")
+    sources = []
+    definitions = set_definitions(spec)
+    before = len(out.issues)
+    check_set_texts(definitions, system, where, out)
+    if len(out.issues) == before:
+        check_sets_on_grid(spec, definitions, system, grid, where, out)
+    for key, item in definitions.items():
+        if isinstance(item, SetSourceRef):
+            raw = at_path(data, key)
+            config_path = key if SetSourceRef.is_shorthand(raw) else key + ("config",)
+            sources.append(choose_plugin("set_sources", item, key, where, spec_dir, system, registry, out, config_path))
+    return sources
+
+
+def set_definitions(spec: Spec) -> dict[tuple, str | SetSourceRef]:
+    """Every set in the spec (conditions, and set sources), keyed by its path, obstacles in order."""
+    found: dict[tuple, str | SetSourceRef] = {}
+    for name in ("failure", "goal"):
+        if getattr(spec, name) is not None:
+            found[(name,)] = getattr(spec, name)
+    items = obstacle_items(spec.obstacles)
+    for i, item in enumerate(items):
+        found[("obstacles", i) if isinstance(spec.obstacles, list) else ("obstacles",)] = item
+    return found
+
+
+def at_path(data: Any, path: tuple) -> Any:
+    for part in path:
+        data = data[part]
+    return data

@@ -1,0 +1,67 @@
+"""Changing a spec before it is checked: a variant merged over the main spec, and `--set KEY=VALUE`."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any, Mapping
+
+import yaml
+
+from .errors import UserError
+
+# What a variant takes from the main spec when it changes the analysis type: only the sets the new
+# type reads (a brat variant of a brt spec drops `failure` unless it writes one itself).
+TYPE_SETS = {"brt": ("failure",), "brs": ("failure",), "brat": ("goal", "obstacles")}
+
+
+def merge(base: Mapping[str, Any], override: Mapping[str, Any], top: bool = True) -> dict[str, Any]:
+    """Deep-merge a variant's `override` over the main spec.
+
+    A plugin whose `type` changes takes only its own config, but a sensor keeps the main spec's
+    `depends_on` (which states the world's observation depends on) unless the variant sets it.
+    An analysis type change keeps only the sets the new type reads (TYPE_SETS).
+    """
+    out = copy.deepcopy(dict(base))
+    for key, value in override.items():
+        current = out.get(key)
+        if isinstance(value, dict) and isinstance(current, dict):
+            if "type" in value and value.get("type") != current.get("type") and key != "analysis":
+                out[key] = copy.deepcopy(value)
+                if top and key == "sensor" and "depends_on" in current and "depends_on" not in value:
+                    out[key]["depends_on"] = copy.deepcopy(current["depends_on"])
+            else:
+                out[key] = merge(current, value, top=False)
+        else:
+            out[key] = copy.deepcopy(value)
+    if top:
+        old = base.get("analysis", {}).get("type") if isinstance(base.get("analysis"), dict) else None
+        new = out.get("analysis", {}).get("type") if isinstance(out.get("analysis"), dict) else None
+        if old != new and new in TYPE_SETS:
+            for name in {n for names in TYPE_SETS.values() for n in names} - set(TYPE_SETS[new]):
+                if name not in override:
+                    out.pop(name, None)
+    return out
+
+
+def apply_override(data: dict, item: str, out) -> None:
+    """Set the dotted KEY of `--set KEY=VALUE` in `data`; `out` (the collector) records it as overridden."""
+    if "=" not in item:
+        raise UserError(f"--set {item!r}: write it as KEY=VALUE, e.g. --set system.states.px.points=21")
+    key, _, text = item.partition("=")
+    parts = [p for p in key.strip().split(".")]
+    if not all(parts):
+        raise UserError(f"--set {item!r}: the key must be a dotted path such as analysis.horizon")
+    try:
+        value = yaml.safe_load(text) if text.strip() else ""
+    except yaml.YAMLError:
+        value = text
+    node = data
+    for part in parts[:-1]:
+        child = node.get(part) if isinstance(node, dict) else None
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise UserError(f"--set {item!r}: {part!r} is not a mapping in this spec")
+        node = child
+    node[parts[-1]] = value
+    out.overridden.add(tuple(parts))
