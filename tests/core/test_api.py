@@ -66,3 +66,35 @@ def test_reading_what_is_not_a_run_is_a_user_error(tmp_path):
     (tmp_path / "results.h5").write_bytes(b"not hdf5")
     with pytest.raises(UserError, match="cannot read it as a visreach results file"):
         vr.read(tmp_path)
+
+
+def test_results_h5_carries_dimension_scales(run):
+    """Every array of a variant has its grid's nodes attached as HDF5 dimension scales, so that h5py
+    (and netCDF readers) know each axis's coordinates without knowing the format."""
+    import h5py
+
+    folder, _ = run
+    with h5py.File(folder / "results.h5") as fh:
+        g = fh["calm"]
+        for name in ("value", "tube", "target", "snapshots/0"):
+            assert [d.label for d in g[name].dims] == ["", ""]
+            assert [g[name].dims[i][0].name for i in range(2)] == ["/calm/x", "/calm/a"]
+            np.testing.assert_array_equal(g[name].dims[0][0][...], g["grid/x"][...])
+        assert [g["controls"].dims[i][0].name for i in range(3)] == ["/calm/x_sample", "/calm/a_sample", "/calm/control"]
+        np.testing.assert_array_equal(g["controls"].dims[1][0][...], g["sample_grid/a"][...])
+        assert g["controls"].dims[1][0].shape == (5,) and g["grid/a"].shape == (5,)
+        assert [s.decode() for s in g["field"].dims[2][0][...]] == ["dx/dt", "da/dt"]
+        assert g["grid/x"].attrs["unit"] == "m"  # the old paths still read, through soft links
+
+
+def test_xarray_opens_a_variant_with_named_coordinates(run):
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    folder, results = run
+    with xr.open_dataset(folder / "results.h5", engine="h5netcdf", group="calm") as ds:
+        assert ds["tube"].dims == ("x", "a") and ds["x"].attrs["unit"] == "m"
+        assert ds["controls"].dims == ("x_sample", "a_sample", "control")
+        assert list(ds["control"].values) == ["u"]
+        np.testing.assert_array_equal(ds["tube"].values, results["calm"].failing)
+        i = int(np.argmin(np.abs(ds["x"].values - 0.5)))
+        assert bool(ds["tube"].sel(x=0.5, a=0.0, method="nearest")) == bool(results["calm"].failing[i, 2])

@@ -33,11 +33,7 @@ def _fill_h5(loaded: LoadedSpec, results: list, fh: "h5py.File") -> None:
     for r in results:
         g = fh.create_group(r.variant.name)
         v = r.variant
-        for a in v.grid.axes:
-            ds = g.create_dataset(f"grid/{a.name}", data=a.nodes)
-            ds.attrs.update(unit=a.unit, label=a.label, periodic=a.periodic)
-        for a in v.sample_grid.axes:
-            g.create_dataset(f"sample_grid/{a.name}", data=a.nodes)
+        scales = _coordinates(g, v)
         opts = dict(compression="gzip", compression_opts=1, shuffle=True)
         g.create_dataset("value", data=r.solution.value, **opts)
         g.create_dataset("tube", data=r.failing, **opts)
@@ -53,11 +49,61 @@ def _fill_h5(loaded: LoadedSpec, results: list, fh: "h5py.File") -> None:
         for t, snap in sorted(r.solution.snapshots.items()):
             ds = g.create_dataset(f"snapshots/{len(g.get('snapshots', {}))}", data=snap, **opts)
             ds.attrs["time"] = t
+        _attach(g, scales, v.system.states)
         g.attrs.update(
             mode=v.spec.analysis.type, horizon=v.spec.analysis.horizon, time_reached=r.solution.time,
             steps=r.solution.steps, stop_reason=r.solution.stop_reason, volume_fraction=r.volume_fraction,
             states=json.dumps(list(v.system.states)),
         )
+
+
+# The variant group's own datasets: a coordinate may not take one of these names.
+_DATASETS = {"grid", "sample_grid", "value", "tube", "target", "obstacle", "controls", "field", "diagnostics",
+             "snapshots"}
+
+
+def _coordinates(g: "h5py.Group", v) -> dict[str, "h5py.Dataset"]:
+    """The grids' nodes as HDF5 dimension scales, by dimension name: STATE (solve grid),
+    STATE_sample (sample grid), control and component (the last axes of controls and field).
+
+    netCDF readers (xarray with h5netcdf) name a dimension after its scale's dataset and look for it
+    in the variable's group and above, so the scales sit in the variant group under their dimension
+    names and `grid/STATE`, `sample_grid/STATE` are soft links to them. Where a state's name would
+    clash with a dataset of the group, the scales are `grid/STATE`, `sample_grid/STATE` themselves
+    (h5py still reads them; netCDF readers then see no coordinates)."""
+    states = v.system.states
+    names = [*states, *(f"{s}_sample" for s in states), "control", "component"]
+    in_group = len(set(names)) == len(names) and not set(names) & _DATASETS
+    scales = {}
+    for folder, grid, suffix in (("grid", v.grid, ""), ("sample_grid", v.sample_grid, "_sample")):
+        for a in grid.axes:
+            dim = a.name + suffix
+            ds = g.create_dataset(dim if in_group else f"{folder}/{a.name}", data=a.nodes)
+            if in_group:
+                g[f"{folder}/{a.name}"] = h5py.SoftLink(ds.name)
+            if folder == "grid":
+                ds.attrs.update(unit=a.unit, label=a.label, periodic=a.periodic)
+            ds.make_scale(dim)
+            scales[dim] = ds
+    if in_group:
+        for dim, labels in (("control", v.system.controls), ("component", [f"d{s}/dt" for s in states])):
+            scales[dim] = g.create_dataset(dim, data=np.array(labels, dtype=h5py.string_dtype()))
+            scales[dim].make_scale(dim)
+    return scales
+
+
+def _attach(g: "h5py.Group", scales: dict, states: tuple[str, ...]) -> None:
+    """Attach the scales to the dimensions of every array of the variant."""
+    solve = [scales[s] for s in states]
+    sample = [scales[f"{s}_sample"] for s in states]
+    arrays = [(g[name], solve) for name in ("value", "tube", "target", "obstacle") if name in g]
+    arrays += [(ds, solve) for ds in g.get("snapshots", {}).values()]
+    arrays += [(ds, sample) for ds in g.get("diagnostics", {}).values()]
+    for name, last in (("controls", "control"), ("field", "component")):
+        arrays.append((g[name], sample + ([scales[last]] if last in scales else [])))
+    for ds, dims in arrays:
+        for i, scale in enumerate(dims):
+            ds.dims[i].attach_scale(scale)
 
 
 def summarize(loaded: LoadedSpec, results: list) -> dict:
