@@ -14,25 +14,9 @@ from visreach.core.registry import build_registry
 from visreach.core.sampling import Plan
 from visreach.core.grid import Axis, Grid
 
-SPEC = """\
-visreach: 1
-name: unicycle
-system:
-  states:
-    x: {range: [-2, 2], points: 17}
-    y: {range: [-2, 2], points: 13}
-    th: {range: [-3.14159265, 3.14159265], points: 12, periodic: true}
-  controls: {w: {}}
-  parameters: {v: 1.0}
-  dynamics:
-    x: v * cos(th)
-    y: v * sin(th)
-    th: w
-sensor: {type: SENSOR, depends_on: [x, th]}
-policy: {type: state-feedback, config: {law: {w: "-0.5 * x"}}}
-failure: x**2 + y**2 >= 1.8**2
-analysis: {type: brt, horizon: 1.0, batch_size: 40}
-"""
+from unicycle_spec import unicycle_spec
+
+SPEC = unicycle_spec(40, sensor="sensor: {type: SENSOR, depends_on: [x, th]}\n")
 
 
 class CountingSensor(Sensor):

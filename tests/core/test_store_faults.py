@@ -19,24 +19,9 @@ from visreach.core.engine import verify
 from visreach.core.errors import UserError
 from visreach.core.loader import load_spec
 
-SPEC = """\
-visreach: 1
-name: unicycle
-system:
-  states:
-    x: {range: [-2, 2], points: 17}
-    y: {range: [-2, 2], points: 13}
-    th: {range: [-3.14159265, 3.14159265], points: 12, periodic: true}
-  controls: {w: {}}
-  parameters: {v: 1.0}
-  dynamics:
-    x: v * cos(th)
-    y: v * sin(th)
-    th: w
-policy: {type: state-feedback, config: {law: {w: "-0.5 * x"}}}
-failure: x**2 + y**2 >= 1.8**2
-analysis: {type: brt, horizon: 1.0, batch_size: 156}
-"""
+from unicycle_spec import unicycle_spec
+
+SPEC = unicycle_spec(156)
 
 
 @pytest.fixture

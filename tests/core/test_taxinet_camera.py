@@ -33,4 +33,6 @@ def test_morning_night_and_ideal_side_by_side(tmp_path):
     with h5py.File(tmp_path / "run" / "results.h5") as fh:
         assert set(fh) == {"nominal", "ideal", "night"}
         assert fh["nominal/diagnostics/he"].shape == (12, 4, 11)
+        assert [d[0].name for d in fh["nominal/diagnostics/he"].dims] == ["/nominal/px_sample", "/nominal/py_sample",
+                                                                          "/nominal/theta_sample"]
         assert fh["nominal/value"].shape == (23, 4, 21)

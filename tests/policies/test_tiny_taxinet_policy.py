@@ -1,30 +1,19 @@
 """The tiny-taxinet policy: network shape, weights files (good and bad), law, controls, diagnostics."""
 
 import pickle
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from pydantic import ValidationError
 
-from visreach.core.contracts import Action, System
+from visreach.core.contracts import Action
 from visreach.core.errors import UserError
 from visreach.plugins.policies import tiny_taxinet
 from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy
 from visreach.plugins.policies.tiny_taxinet.preprocess import preprocess
 
-
-
-def system(spec_dir, controls=("phi",)):
-    return System(
-        states=("px", "py", "theta"),
-        controls=controls,
-        parameters={"v": 5.0, "L": 5.0},
-        dynamics={},
-        spec_dir=Path(spec_dir),
-        depends_on=("px", "py", "theta"),
-    )
+from taxinet_system import system
 
 
 def policy(spec_dir, controls=("phi",), **config):

@@ -1,29 +1,17 @@
 """The torch-estimator policy: a user's TorchScript network plus a spec-expression law."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 from pydantic import ValidationError
 
-from visreach.core.contracts import System
 from visreach.core.errors import UserError
 from visreach.plugins.policies.estimator import TorchEstimatorPolicy
 from visreach.plugins.policies.tiny_taxinet import TinyTaxiNet, TinyTaxiNetPolicy
 
+from taxinet_system import system
+
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit:DeprecationWarning")
-
-
-def system(spec_dir, controls=("phi",)):
-    return System(
-        states=("px", "py", "theta"),
-        controls=controls,
-        parameters={"v": 5.0, "L": 5.0},
-        dynamics={},
-        spec_dir=Path(spec_dir),
-        depends_on=("px", "py", "theta"),
-    )
 
 
 class Affine(torch.nn.Module):
