@@ -95,6 +95,15 @@ class BatchMeanSensor(GoodSensor):
         return states - states.mean(axis=0) if len(states) else states.copy()
 
 
+class BatchLeakSensor(GoodSensor):
+    """Each row takes a thousandth of the batch's mean: far less than the output, far more than rounding."""
+
+    name = "kit-batch-leak"
+
+    def observe(self, states):
+        return states + 1e-3 * states.mean(axis=0) if len(states) else states.copy()
+
+
 class MainProcessSensor(GoodSensor):
     name = "kit-main-process"
 

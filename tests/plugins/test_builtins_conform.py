@@ -124,13 +124,18 @@ def test_torch_estimator(tmp_path):
 
     from visreach.plugins.policies.estimator import TorchEstimatorPolicy
 
-    net = torch.jit.script(torch.nn.Linear(3, 2))
-    torch.jit.save(net, tmp_path / "net.pt")
     system = make_system(states=TAXI.states, controls=TAXI.controls, spec_dir=tmp_path)
     config = {"model": "net.pt", "estimates": ["cte", "he"], "law": {"phi": "-0.74 * cte - 0.44 * he"}}
-    report = check_policy(TorchEstimatorPolicy, config, system, STATES,
-                          invalid=[{**config, "estimates": ["px", "he"]}, {**config, "model": "missing.pt"}])
-    assert "spawn" in report.passed
+    # Random float32 networks over states of order 100: some give outputs that cancel to near zero,
+    # where batches of other sizes (other kernels) round differently; the batching check allows for
+    # that rounding (relative to the outputs' scale) and nothing more (tests/plugins/test_kit.py).
+    for seed in range(16):
+        torch.manual_seed(seed)
+        torch.jit.save(torch.jit.script(torch.nn.Linear(3, 2)), tmp_path / "net.pt")
+        report = check_policy(TorchEstimatorPolicy, config, system, STATES, spawn=seed == 0,
+                              invalid=[{**config, "estimates": ["px", "he"]}, {**config, "model": "missing.pt"}])
+        assert "batching" in report.passed
+        assert ("spawn" in report.passed) == (seed == 0)
 
 
 NAV = make_system(states=("x", "y", "theta", "v", "omega"), controls=("a", "alpha"), spec_dir=SPECS,

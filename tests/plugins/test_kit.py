@@ -58,6 +58,7 @@ def test_a_valid_solver_passes_and_batching_is_skipped():
     (S.LooseSensor, "config"),
     (S.BareSensor, "config"),
     (S.BatchMeanSensor, "batching"),
+    (S.BatchLeakSensor, "batching"),
 ])
 def test_a_broken_sensor_fails_its_check(cls, check):
     fails(check, check_sensor, cls, {}, SYSTEM, STATES, spawn=False)

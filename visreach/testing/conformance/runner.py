@@ -111,6 +111,20 @@ def _difference(a: Any, b: Any) -> str:
     return "is not identical"
 
 
+def _differ(a: np.ndarray, b: np.ndarray, rtol: float, atol: float) -> np.ndarray:
+    """Where `a` and `b` differ by more than rounding: atol + rtol times the largest magnitude of
+    that output (that column) in the batch. A float32 network run on batches of other sizes may take
+    other kernels, which round differently; the error is relative to the magnitude of the terms it
+    sums, not to its result, which can cancel to near zero (an output near 0 of weights times
+    states near 100 differs by 1e-6 where it differs at all). A row that depends on other rows differs
+    by a fraction of the output's scale."""
+    scale = np.nanmax(np.abs(np.where(np.isfinite(b), b, np.nan)), axis=0, keepdims=True, initial=0.0) if len(b) else 0.0
+    same_nan = np.isnan(a) & np.isnan(b)
+    with np.errstate(invalid="ignore"):
+        close = np.abs(a - b) <= atol + rtol * scale
+    return ~(close | same_nan | (a == b))
+
+
 class _one_torch_thread:
     """Run as the engine's sampling does: torch (when imported) on one thread."""
 
@@ -326,8 +340,7 @@ class Run:
             if value.dtype.kind in "biu" and joined.dtype.kind in "biu":
                 bad = joined != value
             else:
-                bad = ~np.isclose(joined.astype(np.float64), value.astype(np.float64), rtol=self.rtol,
-                                  atol=self.atol, equal_nan=True)
+                bad = _differ(joined.astype(np.float64), value.astype(np.float64), self.rtol, self.atol)
             if bad.any():
                 row = int(np.argwhere(bad)[0][0])
                 self.fail("batching", f"{key}: row {row} differs when the batch of {n} is cut into {h} + {n - h}; "
