@@ -1,5 +1,7 @@
 """`visreach dataset`: records labelled by the tube, at grid nodes, resumable, refused across specs."""
 
+import contextlib
+
 import h5py
 import numpy as np
 import pytest
@@ -47,12 +49,20 @@ def test_an_interrupted_export_resumes_to_the_same_file(ideal_run, tmp_path):
     export(loaded, out, whole, opts, log=quiet)
     part = tmp_path / "part.h5"
 
-    def stop(done, total):
-        if done >= 128:
-            raise KeyboardInterrupt
+    class Interrupting:  # a Reporter whose progress hook stops the export after two batches
+        @contextlib.contextmanager
+        def task(self, description, total, unit, completed=0):
+            done = [completed]
+
+            def advance(n):
+                done[0] += n
+                if done[0] >= 128:
+                    raise KeyboardInterrupt
+
+            yield advance
 
     with pytest.raises(KeyboardInterrupt):
-        export(loaded, out, part, opts, log=quiet, progress=stop)
+        export(loaded, out, part, opts, log=quiet, reporter=Interrupting())
     with pytest.raises(UserError, match="unfinished"):
         read(part)
     logs = []

@@ -10,24 +10,8 @@ import click
 from ..core.errors import UserError
 from .options import load as _load
 from .options import run_overrides as _run_overrides
+from .options import reporter as _reporter
 from .options import set_option
-
-
-class _Ticker:
-    """A progress line every few seconds, to a terminal or a log alike."""
-
-    def __init__(self, what: str, quiet: bool, every: float = 5.0):
-        self.what, self.quiet, self.every, self.t0, self.last = what, quiet, every, time.perf_counter(), 0.0
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if self.quiet or (now - self.last < self.every and done < total):
-            return
-        self.last = now
-        rate = done / max(now - self.t0, 1e-9)
-        left = (total - done) / rate if rate > 0 else float("nan")
-        click.echo(f"{self.what}: {done}/{total} ({rate:.0f}/s, about {left:.0f} s left)", err=True)
-
 
 
 @click.command()
@@ -55,7 +39,7 @@ def dataset(spec, run, out, variants, samples, sampling, exclude_band, held_out,
     options = Options(variants=tuple(variants) or ("nominal",), samples=samples, sampling=sampling,
                       exclude_band=exclude_band, held_out=held_out, seed=seed)
     t0 = time.perf_counter()
-    result = export(loaded, run_dir, Path(out), options, log=click.echo, progress=_Ticker("dataset", quiet))
+    result = export(loaded, run_dir, Path(out), options, log=click.echo, reporter=_reporter(quiet))
     click.echo(f"dataset: {result['records']} records ({result['fails']} failing, {result['safe']} safe; "
                f"{result['held_out']} held out) in {time.perf_counter() - t0:.1f} s -> {out}")
 

@@ -87,9 +87,12 @@ def select(tube: np.ndarray, value: np.ndarray, periodic, options: Options, seed
 
 
 def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Callable[[str], None] = print,
-           progress: Callable[[int, int], None] | None = None) -> dict:
-    """Render and write the data set; resumes a file made with the same options."""
+           reporter=None) -> dict:
+    """Render and write the data set; resumes a file made with the same options. `reporter`: a
+    core.progress.Reporter (default: silent)."""
     import h5py
+
+    from ..core.progress import Reporter
 
     from ..analysis.data import from_h5
 
@@ -117,7 +120,8 @@ def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Call
             "fingerprint": fingerprint(loaded.variants[options.variants[0]])}
     out.parent.mkdir(parents=True, exist_ok=True)
     fh = _open(out, meta)
-    with fh:
+    with fh, (reporter or Reporter(enabled=False)).task(
+            "dataset", total=total, unit="records", completed=int(fh.attrs.get("done", 0))) as advance:
         done = int(fh.attrs.get("done", 0))
         if done:
             log(f"{out}: resuming at record {done} of {total}")
@@ -143,8 +147,7 @@ def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Call
                             split[lo:stop], total, v.system.states)
                     fh.attrs["done"] = offset + stop
                     fh.flush()
-                    if progress:
-                        progress(offset + stop, total)
+                    advance(stop - lo)
             finally:
                 if sensor is not None:
                     sensor.close()
