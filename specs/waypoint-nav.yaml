@@ -51,7 +51,12 @@ analysis:
   # medium (ENO2 + RK2), not low: first-order upwinding smears the value over the 25 s horizon by
   # more than the 0.3 m goal disc, and the reach-avoid set then collapses (the doomed set of any
   # controller came out 79% of the free floor with low and 3% with medium on a 26 x 26 grid)
-  solver: {type: levelset, config: {accuracy: medium}}
+  # levels: scaled: the goal's level function ((x-11)^2 + (y-9.5)^2 - 0.09: -0.09 inside, up to 50 at
+  # the far corners) and the obstacles' each divided by its depth and clipped to [-1, 1]. The value jumps
+  # from about -0.05 to the path's nearest approach wherever a path that crashes lies beside one that
+  # reaches the goal; the scheme smears that lopsided jump and the tube shrank far behind the rollouts
+  # (the expert's tube 22.8% of the free floor with raw levels, 48.1% scaled; rollouts about 85%).
+  solver: {type: levelset, config: {accuracy: medium, levels: scaled}}
 
 variants:
   # The reference: the map expert's waypoint from the true pose, through the same planner. What

@@ -72,6 +72,13 @@ class LevelSetConfig(BaseModel):
     threads: int | None = Field(
         None, ge=1, description="CPU threads to use; null uses every core the process may run on."
     )
+    levels: Literal["raw", "scaled"] = Field(
+        "raw",
+        description="brat only: solve with the goal's and the obstacles' level functions as given (raw), or "
+        "each divided by its depth on the grid and clipped to [-1, 1] (scaled). The reach-avoid set is the "
+        "same in exact arithmetic; scaled keeps the scheme's error from shrinking it where the value jumps "
+        "(paths that crash beside paths that reach the goal; docs/solver.md).",
+    )
 
 
 def _cuda_available() -> bool:
@@ -98,7 +105,7 @@ class LevelSetSolver(Solver):
 
     name = "levelset"
     Config = LevelSetConfig
-    version = "1.0"
+    version = "1.1"  # 1.1: the levels option
 
     # ------------------------------------------------------------------------------------------ choices
     def settings(self) -> dict:
@@ -179,6 +186,10 @@ class LevelSetSolver(Solver):
         neg_obstacle = None
         if mode == "brat" and problem.obstacle is not None:
             neg_obstacle = -np.asarray(problem.obstacle, dtype=dtype)
+        if mode == "brat" and self.config.levels == "scaled":
+            target = scaled_level(target)
+            if neg_obstacle is not None:
+                neg_obstacle = -scaled_level(-neg_obstacle)
         V = target.copy()
         if neg_obstacle is not None:
             np.maximum(V, neg_obstacle, out=V)
@@ -237,6 +248,7 @@ class LevelSetSolver(Solver):
             "dtype": self.config.dtype,
             "threads": eng.threads,
             "cfl": self.config.cfl,
+            **({"levels": self.config.levels} if mode == "brat" else {}),
             "dt": dt_cfl if math.isfinite(dt_cfl) else horizon,
             "wall_s": _time.perf_counter() - started,
         }
@@ -246,6 +258,24 @@ class LevelSetSolver(Solver):
             info["snapshots_after_convergence"] = filled
         return Solution(value=value, time=tau, steps=steps, stop_reason=stop_reason,
                         snapshots=dict(sorted(snapshots.items())), info=info)
+
+
+def scaled_level(level: np.ndarray) -> np.ndarray:
+    """`level` divided by its depth on the grid (the largest -level) and clipped to [-1, 1].
+
+    The reach-avoid value is min over time of max(l, running max of -g), so any increasing map of l or
+    of g that keeps the sign leaves its zero level set as it is. The raw level functions of a small goal
+    and a large region are lopsided: inside the goal l is at least -r^2 (-0.09 for the indoor case's
+    0.3 m disc), outside it grows to tens, and the value jumps by that much where a path stops reaching
+    the goal (it crashes, or turns away). A scheme's numerical diffusion smears that jump over a few
+    cells; with a lopsided jump the smeared value crosses zero far on the reaching side, so the set
+    shrinks by a few cells at every such edge and step, and thin funnels (doorways) close. Scaled and
+    clipped, both sides of the jump are of the same size and the smeared zero stays near the middle.
+    """
+    depth = float(-level.min()) if level.size else 0.0
+    if not (depth > 0 and math.isfinite(depth)):
+        return level  # no node inside: nothing to balance
+    return np.clip(level / level.dtype.type(depth), -1, 1).astype(level.dtype, copy=False)
 
 
 class _NumbaEngine:
