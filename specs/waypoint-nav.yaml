@@ -16,8 +16,11 @@ system:
     x:     {range: [6.0, 16.0], points: 51, unit: m, label: x position}
     y:     {range: [4.5, 14.5], points: 51, unit: m, label: y position}
     theta: {range: [-3.141592653589793, 3.141592653589793], points: 11, periodic: true, unit: rad, label: heading}
-    v:     {range: [0.0, 0.6], points: 11, unit: m/s, label: speed}
-    omega: {range: [-1.1, 1.1], points: 11, unit: rad/s, label: turn rate}
+    # v and omega at 6 points, not the paper's 11: both variants must fit 30 min on 2 cores. At 11 the
+    # grid has 3.4x the states and the solve's CFL step is 1.7x shorter (|a| / dv = 1 / 0.06 dominates),
+    # about 5.6x the solve time (docs/indoor-navigation.md, Timings).
+    v:     {range: [0.0, 0.6], points: 6, unit: m/s, label: speed}
+    omega: {range: [-1.1, 1.1], points: 6, unit: rad/s, label: turn rate}
   controls:
     a:     {unit: m/s^2, label: linear acceleration}
     alpha: {unit: rad/s^2, label: angular acceleration}
@@ -30,7 +33,7 @@ system:
 
 sensor:
   type: sapien-indoor
-  depends_on: [x, y, theta]        # 51 x 51 x 11 renders, not 3.1 million
+  depends_on: [x, y, theta]        # 51 x 51 x 11 renders, not 1 million
   config:
     layout: layouts/office.yaml
     camera: {width: 64, height: 64, fov_deg: 90, mount_height: 0.8, tilt_deg: 45}

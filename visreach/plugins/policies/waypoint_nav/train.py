@@ -137,6 +137,13 @@ def errors(net, images, rows) -> dict:
             "baseline_zero_waypoint_rmse_m": float(np.sqrt((base ** 2).mean())), "labels": int(len(rows))}
 
 
+def errors_by_room(net, images, rows, poses, layout: Layout) -> dict:
+    """errors() of the labels of each room's images, {room name: errors}; poses [n_images, 3]."""
+    room = layout.room_of(poses[:, :2])[rows[:, 0].astype(np.int64)]
+    names = {i: r.name for i, r in enumerate(layout.spec.rooms)}
+    return {names.get(int(i), "none"): errors(net, images, rows[room == i]) for i in np.unique(room)}
+
+
 def train(net, images, rows, epochs, lr, batch, seed, log=print):
     """Adam over batches of `batch` images with all their labels, so each image is encoded once per step."""
     torch.manual_seed(seed)
@@ -209,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
         d = np.load(args.data)
         tr_img, tr_rows, te_img, te_rows = d["tr_img"], d["tr_rows"], d["te_img"], d["te_rows"]
         train_goals, test_goals = d["train_goals"].tolist(), d["test_goals"].tolist()
+        # older caches hold no poses: then there are no errors by room
+        tr_pose, te_pose = (d["tr_pose"], d["te_pose"]) if "tr_pose" in d else (None, None)
         print(f"data set read from {args.data}")
     else:
         train_goals = sample_goals(layout, "train", args.goals, rng)
@@ -226,7 +235,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rendered {len(imgs)} images ({args.width}x{args.height}) in {t_r1 - t_r:.1f} s")
         tr_img, te_img = imgs[:len(tr_pose)], imgs[len(tr_pose):]
         if args.data:
+            args.data.parent.mkdir(parents=True, exist_ok=True)
             np.savez_compressed(args.data, tr_img=tr_img, tr_rows=tr_rows, te_img=te_img, te_rows=te_rows,
+                                tr_pose=tr_pose, te_pose=te_pose,
                                 train_goals=np.array(train_goals), test_goals=np.array(test_goals))
     print(f"labels: {len(tr_rows)} train ({len(tr_img)} images), {len(te_rows)} held-out ({len(te_img)} images)")
     torch.manual_seed(args.seed)
@@ -241,6 +252,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"held-out: waypoint RMSE {te_err['waypoint_rmse_m']:.3f} m (median {te_err['waypoint_median_m']:.3f}), "
           f"heading RMSE {te_err['heading_rmse_deg']:.1f} deg (median {te_err['heading_median_deg']:.1f}); "
           f"zero-waypoint baseline {te_err['baseline_zero_waypoint_rmse_m']:.3f} m")
+    by_room = {}
+    if tr_pose is not None:
+        by_room = {**errors_by_room(net, tr_img, tr_rows, tr_pose, layout),
+                   **errors_by_room(net, te_img, te_rows, te_pose, layout)}
+        for name, e in by_room.items():
+            print(f"  {name:13s}: waypoint RMSE {e['waypoint_rmse_m']:.3f} m (median {e['waypoint_median_m']:.3f}), "
+                  f"heading RMSE {e['heading_rmse_deg']:.1f} deg (median {e['heading_median_deg']:.1f}), "
+                  f"{e['labels']} labels; zero-waypoint baseline {e['baseline_zero_waypoint_rmse_m']:.3f} m")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     torch.save(net.state_dict(), args.out)
     meta = {
@@ -250,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         "train_goals": [list(map(float, g)) for g in train_goals], "test_goals": [list(map(float, g)) for g in test_goals],
         "expert": {"method": "fast marching (scikit-fmm) on a 0.05 m raster", "inflate_m": INFLATE,
                    "lookahead_m": args.lookahead},
-        "train_errors": tr_err, "test_errors": te_err,
+        "train_errors": tr_err, "test_errors": te_err, "errors_by_room": by_room,
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "timings_s": {"total": round(time.perf_counter() - t0, 1), "training": round(t2 - t1, 1)},
         "command": "python -m visreach.plugins.policies.waypoint_nav.train " + " ".join(sys.argv[1:] if argv is None else argv),
