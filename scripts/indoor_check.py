@@ -4,6 +4,7 @@
     python scripts/indoor_check.py reach  [--n 1000]            # the expert's reach from free states
     python scripts/indoor_check.py doomed [--set K=V ...]        # the doomed set on the spec's grid
     python scripts/indoor_check.py tube RUN [--n 200]            # tube vs rollouts, both variants
+    python scripts/indoor_check.py field RUN [--variant ideal]   # tube vs rollouts of the field it was solved on
     python scripts/indoor_check.py hypotheses [--images DIR]     # the paper's three failure hypotheses
     python scripts/indoor_check.py summary RUN --doomed M.npy    # failures of each variant, vision's outside the doomed set
 
@@ -74,9 +75,68 @@ def doomed(args):
         np.save(args.out, d.mask)
 
 
-def tube(args):
+def checked_nodes(data, n, seed):
+    """Seeded random grid nodes that are free and more than one cell from the tube's boundary (every
+    neighbour within one cell has the same verdict and is free): (index tuple, states [n, 5], eligible)."""
     from scipy import ndimage
 
+    grid, fail, free = data.grid, data.tube, data.obstacle > 0
+    modes = ["wrap" if a.periodic else "nearest" for a in grid.axes]
+    same = ndimage.maximum_filter(fail, size=3, mode=modes) == ndimage.minimum_filter(fail, size=3, mode=modes)
+    eligible = np.flatnonzero((same & ndimage.minimum_filter(free, size=3, mode=modes)).reshape(-1))
+    pick = np.random.default_rng(seed).choice(eligible, size=min(n, len(eligible)), replace=False)
+    idx = np.unravel_index(pick, grid.shape)
+    return idx, np.stack([grid.coordinates[d][i] for d, i in enumerate(idx)], axis=1), eligible
+
+
+def field_rollouts(data, field, x0, dt=0.02):
+    """RK4 on the sampled closed-loop field, multilinearly interpolated (what the solver is given),
+    with the solver's own goal and obstacle level functions interpolated from the grid; True = failed."""
+    grid = data.grid
+    x, done, reached = x0.copy(), np.zeros(len(x0), bool), np.zeros(len(x0), bool)
+    done |= grid.interpolate(data.obstacle, x) <= 0
+    for _ in range(int(round(data.horizon / dt))):
+        k1 = grid.interpolate(field, x)
+        k2 = grid.interpolate(field, x + 0.5 * dt * k1)
+        k3 = grid.interpolate(field, x + 0.5 * dt * k2)
+        k4 = grid.interpolate(field, x + dt * k3)
+        x = np.where(done[:, None], x, x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+        done |= grid.interpolate(data.obstacle, x) <= 0
+        hit = (grid.interpolate(data.target, x) <= 0) & ~done
+        reached |= hit
+        done |= hit
+    return ~reached
+
+
+def field(args):
+    """Which of the tube's errors the solver makes: real rollouts against rollouts of the field it was given."""
+    import h5py
+
+    from visreach.analysis.data import from_h5
+    from visreach.core.loader import load_spec
+    from visreach.core.simulate import ClosedLoop
+
+    loaded = load_spec(SPEC, args.set)
+    for name, data in from_h5(Path(args.run), loaded).items():
+        if args.variant and name not in args.variant:
+            continue
+        with h5py.File(Path(args.run) / "results.h5") as fh:
+            f = fh[f"{name}/field"][...].astype(np.float64)
+        idx, x0, _ = checked_nodes(data, args.n, args.seed)
+        loop = ClosedLoop(data.variant)
+        real = loop.rollout(x0, horizon=data.horizon, dt=0.1, hold=True).failed
+        loop.close()
+        t = time.perf_counter()
+        interp = field_rollouts(data, f, x0)
+        says = data.tube[idx]
+        wrong = says & ~real
+        print(f"{name}: tube says fail on {says.sum()} of {len(x0)} nodes, real rollouts reach the goal from {wrong.sum()} "
+              f"of them; the interpolated field reaches it from {(wrong & ~interp).sum()} of those (the solver's "
+              f"error) and fails from {(wrong & interp).sum()} (the field's); field vs real {(interp == real).mean():.1%}, "
+              f"field vs tube {(interp == says).mean():.1%} ({time.perf_counter() - t:.0f} s)")
+
+
+def tube(args):
     from visreach.analysis.data import from_h5
     from visreach.core.loader import load_spec
     from visreach.core.simulate import ClosedLoop
@@ -86,15 +146,12 @@ def tube(args):
     doomed = np.load(args.doomed) if args.doomed else None
     out = {}
     for name, data in datas.items():
+        if args.variant and name not in args.variant:
+            continue
         grid, fail = data.grid, data.tube
         free = data.obstacle > 0
-        modes = ["wrap" if a.periodic else "nearest" for a in grid.axes]
-        same = ndimage.maximum_filter(fail, size=3, mode=modes) == ndimage.minimum_filter(fail, size=3, mode=modes)
-        eligible = np.flatnonzero((same & ndimage.minimum_filter(free, size=3, mode=modes)).reshape(-1))
-        rng = np.random.default_rng(args.seed)
-        pick = rng.choice(eligible, size=min(args.n, len(eligible)), replace=False)
-        idx = np.unravel_index(pick, grid.shape)
-        x0 = np.stack([grid.coordinates[d][i] for d, i in enumerate(idx)], axis=1)
+        idx, x0, eligible = checked_nodes(data, args.n, args.seed)
+        pick = x0
         loop = ClosedLoop(data.variant)
         t = time.perf_counter()
         r = loop.rollout(x0, horizon=data.horizon, dt=0.1, hold=True)
@@ -187,7 +244,7 @@ def summary(args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
-    for name in ("reach", "doomed", "tube", "hypotheses", "summary"):
+    for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary"):
         p = sub.add_parser(name)
         p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
         p.add_argument("--seed", type=int, default=0)
@@ -197,9 +254,11 @@ def main():
             p.add_argument("--avoid-only", action="store_true", help="no control avoids the obstacles")
             p.add_argument("--horizon", type=float, default=None)
             p.add_argument("--out", help="save the doomed mask (.npy)")
-        if name == "tube":
+        if name in ("tube", "field"):
             p.add_argument("run")
             p.add_argument("--n", type=int, default=200)
+            p.add_argument("--variant", action="append", help="check only these variants")
+        if name == "tube":
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
             p.add_argument("--json")
         if name == "summary":
@@ -209,7 +268,7 @@ def main():
             p.add_argument("--images", help="folder for the first and last camera images of each rollout")
             p.add_argument("--only", action="append", choices=sorted(HYPOTHESES), help="run only these")
     args = ap.parse_args()
-    {"reach": reach, "doomed": doomed, "tube": tube, "hypotheses": hypotheses,
+    {"reach": reach, "doomed": doomed, "tube": tube, "field": field, "hypotheses": hypotheses,
      "summary": summary}[args.what](args)
 
 
