@@ -65,3 +65,35 @@ def test_scaled_is_the_same_reach_avoid_set_as_raw_on_a_resolved_problem():
     assert differ.sum() <= 0.002 * differ.size
     i = grid.nearest_index({"x": -0.4, "y": 0.0})  # behind the obstacle: fails either way
     assert scaled.value[i] > 0 and np.all(scaled.value[obstacle <= -grid.spacing[0]] > 0)
+
+
+def car_through_a_door(n: int = 21, nt: int = 12):
+    """A unicycle at 0.5 m/s steering (|omega| <= 1.2) for a door in a wall and then a goal disc: a
+    closed loop whose reach-avoid value jumps where headings that pass the door meet headings that hit
+    the wall."""
+    grid = Grid((Axis("x", -2.0, 1.0, n), Axis("y", -1.5, 1.5, n), Axis("theta", -np.pi, np.pi, nt, periodic=True)))
+    X, Y, TH = mesh(grid)
+    aim_x = np.where(X < -0.2, 0.0, 0.7)
+    want = np.arctan2(0.0 - Y, aim_x - X)
+    omega = np.clip(2.0 * np.angle(np.exp(1j * (want - TH))), -1.2, 1.2)
+    field = np.stack([0.5 * np.cos(TH), 0.5 * np.sin(TH), omega], -1)
+    wall = np.maximum(np.abs(X) - 0.05, 0.35 - np.abs(Y))
+    obstacle = np.minimum(wall, np.minimum(1.5 - np.abs(Y), np.minimum(X + 2.0, 1.0 - X)))
+    goal = (X - 0.7) ** 2 + Y**2 - 0.15**2
+    return grid, field, goal, obstacle
+
+
+@pytest.mark.parametrize("levels", ["raw", "scaled"])
+def test_decrease_only_keeps_a_longer_horizon_from_losing_states(levels):
+    # reaching within 30 s is easier than within 10 s, so the exact set at 30 s holds the one at 10 s;
+    # the scheme's diffusion erodes it over the 20 s between (the bug), decrease_only holds it
+    grid, field, goal, obstacle = car_through_a_door()
+    def sets(decrease_only):
+        sol = run(problem(grid, field, "brat", goal, 30.0, obstacle=obstacle, output_times=(10.0, 30.0)),
+                  accuracy="medium", levels=levels, decrease_only=decrease_only)
+        return sol.snapshots[10.0] <= 0, sol.snapshots[30.0] <= 0
+    early, late = sets(False)
+    assert (early & ~late).sum() > 0
+    early, late = sets(True)
+    assert early.any() and not (early & ~late).any()
+    assert not (late & (obstacle < -1e-9)).any()  # never inside an obstacle

@@ -79,6 +79,12 @@ class LevelSetConfig(BaseModel):
         "same in exact arithmetic; scaled keeps the scheme's error from shrinking it where the value jumps "
         "(paths that crash beside paths that reach the goal; docs/solver.md).",
     )
+    decrease_only: bool | None = Field(
+        None,
+        description="Let V only fall over the solve (dV/dtau <= 0 at every Runge-Kutta stage). Always on for brt; "
+        "for brat the exact value falls too (reaching within a longer horizon is easier), and holding it keeps "
+        "numerical diffusion from eroding the reach-avoid set over a long horizon. null: brt only.",
+    )
 
 
 def _cuda_available() -> bool:
@@ -195,7 +201,8 @@ class LevelSetSolver(Solver):
             np.maximum(V, neg_obstacle, out=V)
 
         engine = _NumbaEngine if s["backend"] == "numba" else _TorchEngine
-        eng = engine(shape, g, grid.periodic, C, dtype, scheme.code, stages, mode == "brt",
+        restrict = mode == "brt" or (mode == "brat" and bool(self.config.decrease_only))
+        eng = engine(shape, g, grid.periodic, C, dtype, scheme.code, stages, restrict,
                      s["device"], self.config.threads, problem.choose)
         del C
         eng.set_value(V)
