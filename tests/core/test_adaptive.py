@@ -10,7 +10,9 @@ import pytest
 
 from visreach.core.engine import verify
 from visreach.core.errors import UserError
+from visreach.core.grid import Grid
 from visreach.core.loader import load_spec
+from visreach.core.sampling import Plan
 from visreach.core.sampling.adaptive import boundary
 
 SPEC = """\
@@ -156,8 +158,10 @@ def test_reach_avoid_on_a_periodic_axis(tmp_path):
     assert [level["sample_grid"]["th"] for level in adaptive.levels][:3] == [6, 12, 24][:len(adaptive.levels)]
     assert sum(level["observations"] for level in adaptive.levels) < 41 * 41 * 24
     differ = adaptive.failing != uniform.failing
-    edge = boundary(uniform.solution.value, uniform.variant.grid)
-    assert not (differ & ~edge).any() and differ.sum() <= 0.01 * differ.size, int(differ.sum())
+    # next to the reference's boundary: a sign change to a neighbour, or a value within a tenth of a
+    # cell of zero (a tie that a last-digit difference in the field elsewhere tips either way)
+    near = boundary(uniform.solution.value, uniform.variant.grid) | (np.abs(uniform.solution.value) < 0.01)
+    assert not (differ & ~near).any() and differ.sum() <= 0.002 * differ.size, int(differ.sum())
 
 
 def test_a_wider_band_or_a_finer_start_renders_only_what_is_new(tmp_path):
@@ -172,4 +176,31 @@ def test_a_wider_band_or_a_finer_start_renders_only_what_is_new(tmp_path):
         assert level["rendered"] < level["observations"]
     (finer,) = verify(load_spec(spec(tmp_path, ADAPTIVE.replace("x: 9, th: 9", "x: 17, th: 17"), "finer.yaml")), out,
                       workers=1, log=lambda m: None)
-    assert finer.levels[0]["sample_grid"] == {"x": 17, "th": 17} and finer.levels[0]["rendered"] == 0
+    # its first level is the others' second: only the tiles they left out are rendered
+    assert finer.levels[0]["sample_grid"] == {"x": 17, "th": 17} == wide.levels[1]["sample_grid"]
+    assert 0 < finer.levels[0]["rendered"] == 17 * 17 - wide.levels[1]["observations"]
+
+
+def test_a_finer_level_copies_the_coarser_nodes_it_contains(tmp_path):
+    (adaptive,) = verify(load_spec(spec(tmp_path)), tmp_path / "a", workers=1, log=lambda m: None)
+    fine = adaptive.levels[1]
+    assert fine["sample_grid"] == {"x": 17, "th": 17}
+    # every other node of the 17 x 17 level is a node of the 9 x 9 one, which sampled all of its
+    # nodes: so of the level's stored poses, those with both indices even were copied, not rendered
+    with h5py.File(fine["store"], "r") as fh:
+        done = fh["done"][...].astype(bool)
+    base = load_spec(spec(tmp_path)).base.grid
+    plan = Plan.make(Grid(tuple(a.with_points(17) for a in base.axes)), ("x", "th"), batch_size=8)
+    stored = np.concatenate([plan.pose_indices(b) for b in np.flatnonzero(done)])
+    i, j = np.unravel_index(stored, (17, 17))
+    nested = int(((i % 2 == 0) & (j % 2 == 0)).sum())
+    assert fine["observations"] == len(stored) and fine["rendered"] == len(stored) - nested > 0
+    assert fine["copies"] == nested
+    # and the copies hold what sampling them would have given
+    (uniform,) = verify(load_spec(spec(tmp_path, ADAPTIVE.replace("start: {x: 9, th: 9}", "start: {x: 17, th: 17}")
+                                       .replace("max_levels: 5", "max_levels: 1"), "u17.yaml")),
+                        tmp_path / "u", workers=1, log=lambda m: None)
+    with h5py.File(fine["store"], "r") as a, h5py.File(uniform.levels[0]["store"], "r") as u:
+        for b in np.flatnonzero(done):
+            rows = plan.rows(b)
+            np.testing.assert_array_equal(a["field"][rows], u["field"][rows])

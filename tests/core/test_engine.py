@@ -58,13 +58,36 @@ def test_each_pose_is_observed_once(tmp_path, registry):
 def test_plan_round_trips_to_grid_order():
     g = Grid((Axis("a", 0, 1, 3), Axis("b", 0, 1, 4), Axis("c", 0, 1, 5)))
     plan = Plan.make(g, ("a", "c"), batch_size=8)
-    rows = []
+    stored = np.full((plan.n_slots, plan.per_pose, 3), np.nan)
     for b in range(plan.n_batches):
         _, states = plan.batch_states(b)
-        rows.append(states.reshape(-1, plan.per_pose, 3))
-    assembled = plan.to_grid(np.concatenate(rows))
+        stored[plan.rows(b)] = states.reshape(-1, plan.per_pose, 3)
+    assembled = plan.to_grid(stored)
     expected = g.states().reshape(3, 4, 5, 3)
     np.testing.assert_array_equal(assembled, expected)
+
+
+def test_batches_are_boxes_of_poses_covering_the_grid_once():
+    g = Grid((Axis("x", 0, 1, 21), Axis("y", 0, 1, 3), Axis("th", 0, 1, 13, periodic=True)))
+    plan = Plan.make(g, ("x", "th"), batch_size=3 * 4)
+    assert plan.tile == (2, 2) and plan.tiles == (11, 7)
+    seen = np.zeros((21, 13), int)
+    for b in range(plan.n_batches):
+        poses, _ = plan.batch_states(b)
+        ix = np.rint(poses[:, 0] / g.axis("x").spacing).astype(int)
+        it = np.rint(poses[:, 1] / g.axis("th").spacing).astype(int)
+        seen[ix, it] += 1
+        # a box: its poses span exactly the product of their distinct coordinates
+        assert len(poses) == len(set(ix)) * len(set(it)) == plan.size(b)
+        assert max(ix) - min(ix) < 2 and max(it) - min(it) < 2
+    assert (seen == 1).all()
+    # the batches holding some poses are exactly the tiles they lie in
+    mask = np.zeros((21, 13), bool)
+    mask[5, 0] = mask[20, 12] = True
+    assert plan.batches_of(mask) == [2 * 7 + 0, 10 * 7 + 6]
+    # a worker's task holds as many tiles as batch_size allows
+    big = Plan.make(g, ("x", "th"), batch_size=3 * 40)
+    assert big.tile == (2, 4) and big.task_tiles == 5
 
 
 def test_store_is_reused_and_resumes_what_is_missing(tmp_path):

@@ -56,11 +56,13 @@ def overwrite(store: Path, offset: int, data: bytes) -> None:
 def test_a_zeroed_4k_block_is_found_and_only_its_batches_are_sampled_again(run):
     path, out, first, store = run
     chunks = chunk_offsets(store, "field")
-    n = len(chunks)
-    overwrite(store, chunks[2][0], bytes(4096))  # 4 kB from the start of batch 2's field chunk
+    with h5py.File(store, "r") as fh:
+        n = fh["done"].shape[0]
+        per_chunk = fh["field"].chunks[0] // (fh["field"].shape[0] // n)  # batches in one chunk
+    overwrite(store, chunks[2][0], bytes(4096))  # 4 kB from the start of the third field chunk
     result, log = again(path, out)
     assert "field reused" not in log
-    assert f"note: {store}: " in log and "fail their checksum" in log and "batch 2" in log
+    assert f"note: {store}: " in log and "fail their checksum" in log and f"(batch {2 * per_chunk}, " in log
     assert (store.parent / f"{store.name}.damaged").exists()  # the file as found, kept for a look
     bad = int(log.split("note: ")[1].split(" of ")[0].split(": ")[-1])
     assert 1 <= bad < n and f"resuming: {n - bad} of {n} batches" in log
@@ -76,7 +78,10 @@ def test_random_bytes_in_a_chunk_of_controls(run):
     offset, size = chunk_offsets(store, "controls")[-1]
     overwrite(store, offset, np.random.default_rng(3).bytes(size))
     result, log = again(path, out)
-    assert f"note: {store}: 1 of " in log and "fail their checksum" in log
+    assert f"note: {store}: " in log and "fail their checksum" in log
+    with h5py.File(store, "r") as fh:  # at most the batches of that one chunk are sampled again
+        per_chunk = fh["controls"].chunks[0] // (fh["controls"].shape[0] // fh["done"].shape[0])
+    assert 1 <= int(log.split(f"note: {store}: ")[1].split(" of ")[0]) <= per_chunk
     np.testing.assert_array_equal(result.sampled["controls"], first.sampled["controls"])
 
 
@@ -118,7 +123,9 @@ def test_a_full_disk_while_sampling_is_a_user_error_and_the_rerun_resumes(tmp_pa
         verify(load_spec(path), out, workers=1, log=lambda m: None)
     monkeypatch.setattr(h5py.Dataset, "__setitem__", original)
     result, log = again(path, out)
-    assert "resuming: 3 of" in log
+    # three tasks were stored before the disk filled up: their batches are kept, the rest sampled
+    resumed, total = map(int, log.split("resuming: ")[1].split(" batches")[0].split(" of "))
+    assert 3 <= resumed < total
     np.testing.assert_array_equal(result.sampled["field"], reference.sampled["field"])
 
 
@@ -165,7 +172,7 @@ def test_a_real_full_disk_gives_one_clear_error_and_poisons_no_rerun(tmp_path, t
     assert f"no space left on device while writing {out}/fields/field-" in full.stderr
     assert "Traceback" not in full.stderr
     # Room for the field, not for the results: the field is kept, no temporary file is left.
-    subprocess.run(["mount", "-o", "remount,size=3300k", str(tmpfs)], check=True)
+    subprocess.run(["mount", "-o", "remount,size=3700k", str(tmpfs)], check=True)
     short = cli("verify", spec, "--out", out, "--workers", "1", "--quiet")
     assert short.returncode == 1 and f"no space left on device while writing {out}/results.h5" in short.stderr
     assert "Traceback" not in short.stderr

@@ -37,6 +37,7 @@ class VariantData:
     plugins: dict = field(default_factory=dict)  # kind -> {name, version, source}
     variant: object | None = None  # loader.Variant when known (needed to simulate)
     obstacle: np.ndarray | None = None  # brat: level function of the obstacles, <= 0 inside
+    levels: list = field(default_factory=list)  # adaptive sampling: one dict per level (summary.json)
 
     def failure_level(self) -> tuple[np.ndarray | None, str]:
         """The level function whose <= 0 part is where the system fails outright, and its name:
@@ -63,6 +64,7 @@ def from_results(results: list) -> dict[str, VariantData]:
             timings={k: float(x) for k, x in r.timings.items()},
             plugins=plugin_info(v), variant=v,
             obstacle=None if r.obstacle is None else np.asarray(r.obstacle, dtype=np.float64),
+            levels=list(r.levels),
         )
     return out
 
@@ -160,6 +162,7 @@ def _variant_from(fh, name: str, path: Path, info: dict, loaded) -> VariantData:
         plugins={k: {kk: vv for kk, vv in p.items() if kk != "config"} for k, p in info.get("plugins", {}).items()},
         variant=loaded.variants.get(name) if loaded is not None else None,
         obstacle=_read(g, "obstacle", path, np.float64) if "obstacle" in g else None,
+        levels=list(info.get("sampling", {}).get("levels", [])),
     )
 
 

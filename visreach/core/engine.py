@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -16,12 +17,14 @@ from .loader import LoadedSpec, Variant
 from .problem import Problem, Solution
 from .progress import Reporter
 from .sampling import Executor, LocalExecutor, Plan, Recipe
-from .sampling.adaptive import Levels, batches_near, boundary, combine, jumps, marked_states
+from .sampling.adaptive import Levels, batches_near, boundary, combine, jumps, known_poses, marked_states
 from .sampling.identity import FieldId
 from .sets import ProblemSets
 from .store import FieldStore
 
 Log = Callable[[str], None]
+# Solves per adaptive level at most: the band follows the boundary this many times within a level.
+MAX_ROUNDS = 4
 
 
 @dataclass
@@ -55,11 +58,13 @@ class Sampled:
     store: Path
     rendered: int  # observations made now
     stored: int  # observations stored for this grid in all
+    copies: int = 0  # of the stored, how many are a coarser level's nodes (copied, not rendered)
 
 
 def sample_batches(variant: Variant, grid: Grid, wanted: list[int] | None, out: Path, executor, reporter: Reporter,
-                   log: Log) -> Sampled:
-    """Sample the `wanted` batches (all: None) of `grid`, with the store's reuse and resume."""
+                   log: Log, coarser: list | None = None) -> Sampled:
+    """Sample the `wanted` batches (all: None) of `grid`, with the store's reuse and resume; poses
+    that are nodes of a `coarser` level's grid (grid, arrays) it sampled are copied, not rendered."""
     if not hasattr(executor, "run"):
         executor = LocalExecutor(workers=executor)
     plan = Plan.make(grid, variant.system.depends_on, variant.spec.analysis.batch_size)
@@ -71,75 +76,98 @@ def sample_batches(variant: Variant, grid: Grid, wanted: list[int] | None, out: 
     done = store.done(note)
     wanted = list(range(plan.n_batches)) if wanted is None else list(wanted)
     todo = [b for b in wanted if not done[b]]
-    poses = lambda batches: sum(plan.rows(b).stop - plan.rows(b).start for b in batches)  # noqa: E731
-    states = poses(todo) * plan.per_pose
+    poses = lambda batches: sum(plan.size(b) for b in batches)  # noqa: E731
+    known = known_poses(plan, coarser, todo) if coarser else {}
+    copied = sum(int(k.mask.sum()) for k in known.values())
+    states = (poses(todo) - copied) * plan.per_pose
     if not todo:
         note(f"field reused from {store.path}")
     else:
         if done[wanted].any():
             note(f"resuming: {int(done[wanted].sum())} of {len(wanted)} batches already stored")
-        note(f"sampling {states:,} states ({poses(todo):,} observations) "
-             f"with {executor.n_workers} worker(s){executor.where}")
+        note(f"sampling {states:,} states ({poses(todo) - copied:,} observations"
+             + (f"; {copied:,} more copied from the coarser level" if copied else "")
+             + f") with {executor.n_workers} worker(s){executor.where}")
         if getattr(variant.sensor.registration.cls, "renders", False):
             note("starting renderer (first picture compiles shaders)")
-        recipe = Recipe(variant.system, variant.dynamics, variant.sensor, variant.policy, plan)
+        tasks = plan.tasks(todo)
+        recipe = Recipe(variant.system, variant.dynamics, variant.sensor, variant.policy, plan, tasks, known)
         with reporter.task(f"sampling {variant.name}", total=poses(wanted) * plan.per_pose,
                            unit="states", completed=poses(wanted) * plan.per_pose - states) as advance, \
                 store.writer() as fh:
-            def on_result(batch, f, u, diag):
-                store.write(fh, batch, f, u, diag)
-                advance(f.shape[0] * f.shape[1])
+            def on_result(task, f, u, diag):
+                store.write(fh, tasks[task], f, u, diag)
+                advance((f.shape[0] - sum(int(known[b].mask.sum()) for b in tasks[task] if b in known)) * f.shape[1])
 
-            executor.run(recipe, todo, on_result)
+            executor.run(recipe, list(range(len(tasks))), on_result)
     raw = store.read(complete=len(wanted) == plan.n_batches)
-    stored = poses(set(np.flatnonzero(done).tolist()) | set(todo))
-    return Sampled({k: plan.to_grid(v) for k, v in raw.items()}, store.path, poses(todo), stored)
+    held = set(np.flatnonzero(done).tolist()) | set(todo)
+    earlier = sorted(held - set(todo))
+    copies = copied + (sum(int(k.mask.sum()) for k in known_poses(plan, coarser, earlier).values())
+                       if coarser and earlier else 0)
+    return Sampled({k: plan.to_grid(v) for k, v in raw.items()}, store.path, poses(todo) - copied, poses(held), copies)
 
 
 def verify_adaptive(variant: Variant, out: Path, executor, reporter: Reporter, log: Log) -> VariantResult:
-    """Sample a coarse level, solve, refine near the boundary, solve again, until the tube settles."""
+    """Sample a coarse level, solve, refine near the boundary, solve again, until the tube settles.
+
+    Within a level, the band is grown around the boundary of the latest solve until the level has
+    sampled all of it (the boundary moves as the finer samples come in): so the final tube's
+    boundary always lies in the finest level's samples, never where a coarse level's boundary was.
+    """
     s = variant.spec.analysis.sampling
     mode = variant.spec.analysis.type
     levels = Levels.make(variant.grid, variant.sample_grid, s.start, s.max_levels)
     # The field handed to the solver is already on the solve grid (the hierarchy, combined).
     on_grid = replace(variant, sample_grid=variant.grid)
     hierarchy, info, before, timings = [], [], None, {"sampling_s": 0.0, "solve_s": 0.0}
-    rendered = 0
-    for level, grid in enumerate(levels.grids):
-        t0 = time.perf_counter()
-        plan = Plan.make(grid, variant.system.depends_on, variant.spec.analysis.batch_size)
-        if level == 0:
-            wanted = None
-        else:
-            near = marked_states(boundary(solution.value, variant.grid), variant.grid)
-            coarser, arrays = hierarchy[-1]
-            if s.control_jump is not None and arrays["controls"].shape[-1]:
-                # Between neighbours of the level that sampled them: interpolation smooths a jump out.
-                near = np.concatenate([near, marked_states(jumps(arrays["controls"], coarser, s.control_jump), coarser)])
-            wanted = batches_near(near, plan, s.band)
-        sampled = sample_batches(variant, grid, wanted, out, executor, reporter, log)
-        hierarchy.append((grid, sampled.arrays))
-        field_ = combine(hierarchy, variant.grid)
-        t1 = time.perf_counter()
-        solution, target, obstacle = solve_variant(on_grid, field_, reporter)
-        t2 = time.perf_counter()
-        timings["sampling_s"] += t1 - t0
-        timings["solve_s"] += t2 - t1
-        failing = solution.failing(mode)
-        changed = None if before is None else int((failing != before).sum())
-        rendered += sampled.rendered
-        info.append({"level": level, "sample_grid": dict(zip(grid.names, grid.shape)),
-                     "batches": plan.n_batches if wanted is None else len(wanted), "of_batches": plan.n_batches,
-                     "observations": sampled.stored, "rendered": sampled.rendered,
-                     "tube_cells": int(failing.sum()), "tube_change_cells": changed, "store": str(sampled.store)})
-        log(f"[{variant.name}] level {level}: {' x '.join(map(str, grid.shape))} sample grid, "
-            f"{sampled.stored:,} observations stored ({sampled.rendered:,} new); tube {failing.mean():.2%}"
-            + ("" if changed is None else f", {changed:,} cells changed"))
-        before = failing
-        if changed == 0:
-            break
-    result = VariantResult(on_grid, field_, target, obstacle, solution, failing, timings, rendered == 0,
-                           sampled.store, info)
+    with getattr(executor, "session", nullcontext)():  # the workers (and renderers) live through the levels
+        for level, grid in enumerate(levels.grids):
+            plan = Plan.make(grid, variant.system.depends_on, variant.spec.analysis.batch_size)
+            wanted: set[int] = set()
+            rendered = rounds = 0
+            while True:
+                t0 = time.perf_counter()
+                if level == 0:
+                    new = set(range(plan.n_batches))
+                else:
+                    near = marked_states(boundary(solution.value, variant.grid), variant.grid)
+                    coarser, arrays = hierarchy[level - 1]
+                    if s.control_jump is not None and arrays["controls"].shape[-1]:
+                        # Between neighbours of the level that sampled them: interpolation smooths a jump out.
+                        jumped = jumps(arrays["controls"], coarser, s.control_jump)
+                        near = np.concatenate([near, marked_states(jumped, coarser)])
+                    new = set(batches_near(near, plan, s.band)) - wanted
+                    if rounds and not new:
+                        break
+                wanted |= new
+                sampled = sample_batches(variant, grid, sorted(wanted), out, executor, reporter, log, hierarchy[:level])
+                hierarchy[level:] = [(grid, sampled.arrays)]
+                field_ = combine(hierarchy, variant.grid)
+                t1 = time.perf_counter()
+                solution, target, obstacle = solve_variant(on_grid, field_, reporter)
+                timings["sampling_s"] += t1 - t0
+                timings["solve_s"] += time.perf_counter() - t1
+                rendered += sampled.rendered
+                rounds += 1
+                if level == 0 or rounds >= MAX_ROUNDS:
+                    break
+            failing = solution.failing(mode)
+            changed = None if before is None else int((failing != before).sum())
+            info.append({"level": level, "sample_grid": dict(zip(grid.names, grid.shape)),
+                         "batches": len(wanted), "of_batches": plan.n_batches, "solves": rounds,
+                         "observations": sampled.stored, "copies": sampled.copies, "rendered": rendered,
+                         "tube_cells": int(failing.sum()), "tube_change_cells": changed,
+                         "store": str(sampled.store)})
+            log(f"[{variant.name}] level {level}: {' x '.join(map(str, grid.shape))} sample grid, "
+                f"{sampled.stored:,} observations stored ({rendered:,} new, {len(wanted)} of {plan.n_batches} "
+                f"tiles, {rounds} solve(s)); tube {failing.mean():.2%}"
+                + ("" if changed is None else f", {changed:,} cells changed"))
+            before = failing
+            if changed == 0:
+                break
+    result = VariantResult(on_grid, field_, target, obstacle, solution, failing, timings,
+                           all(level["rendered"] == 0 for level in info), sampled.store, info)
     log(f"[{variant.name}] tube volume {result.volume_fraction:.2%} of the grid after {len(info)} level(s); "
         f"solves {timings['solve_s']:.1f} s; sampling {timings['sampling_s']:.1f} s")
     return result

@@ -158,7 +158,7 @@ def _check_variant(name, data, prefix, override, spec_dir, registry, out: Collec
         return None
     sources = checks.check_sets(spec, data, system, grid, where, spec_dir, registry, out)
     checks.check_analysis(spec, sample_grid, BYTES_PER_SAMPLE, where, out)
-    for path, message in adaptive_issues(spec.analysis.sampling, grid, system.depends_on):
+    for path, message in adaptive_issues(spec.analysis.sampling, grid, system.depends_on, sample_grid):
         out.add(where(path), message)
     checks.check_slices(spec, grid, where, out)
     if len(out.issues) > before or None in choices.values() or None in sources:

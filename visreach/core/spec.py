@@ -103,8 +103,8 @@ class SamplingSpec(Model):
         "finer levels only near the tube's boundary.")
     start: dict[str, int] = Field(
         default_factory=dict, description="adaptive: the first level's points per refined state (the sensor's pose "
-        "states); each level halves their spacing, up to the solve grid's.")
-    band: int = Field(2, ge=1, le=64, description="adaptive: how many cells around the boundary each level refines.")
+        "states); each level halves their spacing, up to sample_points (the solve grid's where not given).")
+    band: int = Field(1, ge=1, le=64, description="adaptive: how many cells around the boundary each level refines.")
     max_levels: int = Field(4, ge=1, le=10, description="adaptive: the most levels, the start grid included.")
     control_jump: float | None = Field(
         None, gt=0, description="adaptive: also refine where a sampled control differs from a neighbour's by more "

@@ -1,7 +1,7 @@
 """The field store: one HDF5 file per sampled field, named by the field's key (sampling.identity).
 
-Batches are written as they finish and marked done, with a SHA-256 digest of their data, only after
-that data is flushed. So a run that is interrupted resumes from what it had, a re-solve reuses the
+Batches (the plan's tiles) are written as their task finishes and marked done, each with a SHA-256
+digest of its data, only after that data is flushed. So a run that is interrupted resumes from what it had, a re-solve reuses the
 field without sampling again, and a batch whose bytes changed on disk (a bad sector, a stray write)
 is found on reuse and sampled again, never used. A file that cannot be opened or read is set aside
 under another name (kept for a look) and sampled afresh. The file's full size is reserved on disk
@@ -41,7 +41,7 @@ class FieldStore:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return (self.plan.n_poses, self.plan.per_pose)
+        return (self.plan.n_slots, self.plan.per_pose)
 
     @property
     def n_batches(self) -> int:
@@ -88,13 +88,15 @@ class FieldStore:
                 done = fh["done"][...].astype(bool)
                 digests = fh["digest"][...]
                 damaged = []
-                for b in np.flatnonzero(done):
+                for chunk in self._chunks(done):
                     try:
-                        ok = bytes(digests[b]) == self._digest(self._batch(fh, b))
+                        data = self._rows(fh, chunk)
                     except Exception:  # an unreadable chunk
-                        ok = False
-                    if not ok:
-                        damaged.append(int(b))
+                        damaged.extend(chunk)
+                        continue
+                    for b in chunk:
+                        if bytes(digests[b]) != self._digest(self._of(data, chunk[0], b)):
+                            damaged.append(b)
         except Exception as exc:
             _raise_if_in_use(exc, self.path)
             self._set_aside(f"cannot be read ({_first_line(exc)})", log)
@@ -110,8 +112,7 @@ class FieldStore:
             log(f"note: {self.path}: {len(damaged)} of {self.n_batches} stored batches fail their checksum "
                 f"(batch {shown}); {kept}; sampling those batches again")
             with disk_errors(self.path), h5py.File(self.path, "r+") as fh:
-                for b in damaged:
-                    fh["done"][b] = 0
+                fh["done"][sorted(damaged)] = 0
             done[damaged] = False
         return done
 
@@ -121,18 +122,28 @@ class FieldStore:
         with disk_errors(self.path):
             return h5py.File(self.path, "r+")
 
-    def write(self, fh: "h5py.File", batch: int, field: np.ndarray, controls: np.ndarray,
+    def write(self, fh: "h5py.File", batches: tuple[int, ...], field: np.ndarray, controls: np.ndarray,
               diagnostics: dict[str, np.ndarray]) -> None:
+        """Store a task's batches (increasing), whose rows come one batch after another."""
         arrays = {"field": field, "controls": controls, **{f"diagnostics/{k}": v for k, v in diagnostics.items()}}
         arrays = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}
-        rows = self.plan.rows(batch)
+        rows = [self.plan.rows(b) for b in batches]
+        offsets = np.cumsum([0] + [r.stop - r.start for r in rows])
+        contiguous = all(a.stop == b.start for a, b in zip(rows, rows[1:]))
         try:
             for name, values in arrays.items():
-                if values.size:
-                    fh[name][rows] = values
+                if not values.size:
+                    continue
+                if contiguous:
+                    fh[name][rows[0].start:rows[-1].stop] = values
+                else:
+                    for r, lo, hi in zip(rows, offsets, offsets[1:]):
+                        fh[name][r] = values[lo:hi]
             fh.flush()
-            fh["digest"][batch] = np.frombuffer(self._digest(arrays), np.uint8)
-            fh["done"][batch] = 1
+            digests = [np.frombuffer(self._digest({k: v[lo:hi] for k, v in arrays.items()}), np.uint8)
+                       for lo, hi in zip(offsets, offsets[1:])]
+            fh["digest"][list(batches)] = np.stack(digests)
+            fh["done"][list(batches)] = 1
             fh.flush()
         except (OSError, RuntimeError) as exc:
             raise disk_error(exc if isinstance(exc, OSError) else OSError(None, str(exc)), self.path) from None
@@ -148,14 +159,14 @@ class FieldStore:
                 digests = fh["digest"][...]
         except OSError as exc:
             raise UserError(f"{self.path}: cannot be read ({_first_line(exc)}); run again to sample it afresh") from None
-        for b in range(self.n_batches):
+        for b in np.flatnonzero(done):
             rows = self.plan.rows(b)
-            if not done[b]:
-                for v in out.values():
-                    v[rows] = np.nan
-            elif bytes(digests[b]) != self._digest({k: v[rows] for k, v in out.items()}):
+            if bytes(digests[b]) != self._digest({k: v[rows] for k, v in out.items()}):
                 raise UserError(f"{self.path}: batch {b} changed on disk while this run used the store; "
                                 "run again to sample it afresh")
+        slot = self.plan.poses_per_batch
+        for v in out.values():
+            v.reshape((self.n_batches, slot) + v.shape[1:])[~done] = np.nan
         return out
 
     # --- internals -----------------------------------------------------------------------
@@ -166,9 +177,26 @@ class FieldStore:
                 + [(f"diagnostics/{d}", shape) for d in self.diagnostics]
                 + [("done", (self.n_batches,)), ("digest", (self.n_batches, DIGEST))])
 
-    def _batch(self, fh: "h5py.File", batch: int) -> dict[str, np.ndarray]:
-        rows = self.plan.rows(batch)
-        return {name: fh[name][rows] for name, _ in self._datasets() if name not in ("done", "digest")}
+    def _chunks(self, done: np.ndarray) -> list[list[int]]:
+        """The done batches, grouped by the file chunk that holds them (read together)."""
+        per = self._chunk_rows() // self.plan.poses_per_batch
+        groups: dict[int, list[int]] = {}
+        for b in np.flatnonzero(done).tolist():
+            groups.setdefault(b // per, []).append(b)
+        return list(groups.values())
+
+    def _rows(self, fh: "h5py.File", batches: list[int]) -> dict[str, np.ndarray]:
+        lo, hi = self.plan.rows(batches[0]).start, self.plan.rows(batches[-1]).stop
+        return {name: fh[name][lo:hi] for name, _ in self._datasets() if name not in ("done", "digest")}
+
+    def _of(self, data: dict[str, np.ndarray], first: int, batch: int) -> dict[str, np.ndarray]:
+        rows, base = self.plan.rows(batch), self.plan.rows(first).start
+        return {k: v[rows.start - base:rows.stop - base] for k, v in data.items()}
+
+    def _chunk_rows(self) -> int:
+        """Rows per file chunk: whole batches, about 512 poses."""
+        slot = self.plan.poses_per_batch
+        return slot * max(1, 512 // slot)
 
     def _digest(self, arrays: dict[str, np.ndarray]) -> bytes:
         h = hashlib.sha256()
@@ -178,13 +206,13 @@ class FieldStore:
         return h.digest()
 
     def _create(self, fid: FieldId) -> None:
-        need = sum(8 * int(np.prod(s)) for _, s in self._datasets()) + (1 << 16)
+        need = sum((1 if name in ("done", "digest") else 8) * int(np.prod(s)) for name, s in self._datasets()) + (1 << 16)
         free = shutil.disk_usage(self.path.parent).free
         if free < need:
             raise UserError(f"no space left on device while writing {self.path}: the field needs "
                             f"{need / 1e6:.1f} MB, {free / 1e6:.1f} MB are free")
         tmp = self.path.with_suffix(".h5.tmp")
-        rows = self.plan.poses_per_batch
+        rows = self._chunk_rows()
         try:
             with disk_errors(self.path):
                 with h5py.File(tmp, "w") as fh:
@@ -193,8 +221,8 @@ class FieldStore:
                     fh.attrs["format"] = STORE_FORMAT
                     for name, shape in self._datasets():
                         dtype = "u1" if name in ("done", "digest") else "f8"
-                        # One chunk per batch: a damaged chunk then costs one batch, and the chunks
-                        # are all allocated now, so writing a batch never needs new space.
+                        # Chunks of whole batches: a damaged chunk then costs only the batches in it;
+                        # the chunks are all allocated now, so writing a batch never needs new space.
                         chunks = ((min(rows, shape[0]),) + shape[1:]) if name not in ("done", "digest") else None
                         dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
                         dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)

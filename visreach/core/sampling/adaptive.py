@@ -1,7 +1,7 @@
 """Adaptive sampling: a coarse uniform level, then finer levels sampled only near the tube's boundary.
 
 Level L samples the grid whose refined (pose) axes have their spacing halved L times from `start`,
-up to the solve grid's resolution. Each level is an ordinary uniform sample grid with its ordinary
+up to the sample grid's resolution (`sample_points`; the solve grid's where it is not given). Each level is an ordinary uniform sample grid with its ordinary
 batches and store, so a level's renders are shared with a uniform run at that resolution (same
 key), and a killed run resumes at any level; a finer level just stores only the batches that touch
 the band around the boundary. The field on the solve grid takes, at each node, the finest level
@@ -16,6 +16,7 @@ import numpy as np
 
 from ..grid import Grid
 from .plan import Plan
+from .worker import Known
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,7 @@ class Levels:
                     continue
                 n = start[a.name]
                 points = n * 2**level if a.periodic else (n - 1) * 2**level + 1
-                axes.append(a.with_points(min(points, a.points)))
+                axes.append(a.with_points(min(points, s.points)))
             grid = Grid(tuple(axes))
             if grids and grid.shape == grids[-1].shape:
                 break
@@ -43,7 +44,7 @@ class Levels:
         return cls(tuple(grids))
 
 
-def config_issues(sampling, solve: Grid, depends_on: tuple[str, ...]) -> list[tuple[tuple, str]]:
+def config_issues(sampling, solve: Grid, depends_on: tuple[str, ...], sample: Grid | None = None) -> list[tuple[tuple, str]]:
     """What is wrong with an adaptive `analysis.sampling` for this grid and sensor: (key path, message)."""
     issues = []
     if sampling.mode != "adaptive":
@@ -63,6 +64,9 @@ def config_issues(sampling, solve: Grid, depends_on: tuple[str, ...]) -> list[tu
         elif points > solve.axis(name).points:
             issues.append((where, f"the start grid ({points} points) is finer than the solve grid "
                            f"({solve.axis(name).points} points)"))
+        elif sample is not None and points > sample.axis(name).points:
+            issues.append((where, f"the start grid ({points} points) is finer than the finest level, "
+                           f"analysis.sample_points.{name} ({sample.axis(name).points} points)"))
     return issues
 
 
@@ -135,9 +139,7 @@ def batches_near(points: np.ndarray, plan: Plan, band: int) -> list[int]:
                 grown[tuple(src)] |= marked[tuple(fwd)]
         marked = grown
     rest = tuple(d for d, n in enumerate(grid.names) if n not in plan.pose_dims)
-    poses = marked.any(axis=rest) if rest else marked
-    flat = np.flatnonzero(poses.reshape(-1))
-    return sorted(set((flat // plan.poses_per_batch).tolist()))
+    return plan.batches_of(marked.any(axis=rest) if rest else marked)
 
 
 def combine(levels: list[tuple[Grid, dict[str, np.ndarray]]], solve: Grid) -> dict[str, np.ndarray]:
@@ -155,3 +157,51 @@ def combine(levels: list[tuple[Grid, dict[str, np.ndarray]]], solve: Grid) -> di
         for k, v in fine.items():
             out[k][ok] = v[ok]
     return out
+
+
+def known_poses(plan: Plan, coarser: list[tuple[Grid, dict[str, np.ndarray]]], batches: list[int]) -> dict[int, Known]:
+    """For each of `batches` of `plan`, its poses that are nodes of a coarser level that sampled
+    them (halving the spacing keeps every coarser node): their values, copied instead of rendered."""
+    if not batches or not plan.pose_dims:
+        return {}
+    indices = [plan.pose_indices(b) for b in batches]
+    flat = np.concatenate(indices)
+    fine = np.unravel_index(flat, plan.pose_shape)
+    found = np.zeros(len(flat), bool)
+    values: dict[str, np.ndarray] = {}
+    for grid, arrays in reversed(coarser):  # the finest coarser level first
+        index, on = [], ~found
+        for a, i in zip(plan.pose_grid.axes, fine):
+            c = grid.axis(a.name)
+            x = a.nodes[i]
+            j = np.rint((x - c.lo) / c.spacing).astype(np.int64)
+            on &= np.abs(c.lo + j * c.spacing - x) <= 1e-9 * max(abs(c.hi - c.lo), 1.0)
+            index.append(np.clip(j, 0, c.points - 1))
+        poses = {k: pose_major(v, grid, plan) for k, v in arrays.items()}
+        rows = tuple(i[on] for i in index)
+        got = {k: v[rows] for k, v in poses.items()}
+        ok = np.isfinite(got["field"]).all(axis=tuple(range(1, got["field"].ndim)))
+        hit = np.flatnonzero(on)[ok]
+        for k, v in got.items():
+            if k not in values:
+                values[k] = np.full((len(flat),) + v.shape[1:], np.nan)
+            values[k][hit] = v[ok]
+        found[hit] = True
+    out, start = {}, 0
+    for b, idx in zip(batches, indices):
+        mask = found[start:start + len(idx)]
+        if mask.any():
+            part = {k: v[start:start + len(idx)][mask] for k, v in values.items()}
+            out[b] = Known(mask.copy(), part["field"], part["controls"],
+                           {k.split("/", 1)[1]: v for k, v in part.items() if k.startswith("diagnostics/")})
+        start += len(idx)
+    return out
+
+
+def pose_major(values: np.ndarray, grid: Grid, plan: Plan) -> np.ndarray:
+    """Grid-shaped values of `grid` -> [*pose shape of grid, per_pose, ...] (the rest dims flattened)."""
+    order = plan.pose_dims + plan.rest_dims
+    perm = [grid.names.index(n) for n in order] + list(range(grid.ndim, values.ndim))
+    arr = np.transpose(values, perm)
+    pose_shape = tuple(grid.axis(n).points for n in plan.pose_dims)
+    return arr.reshape(pose_shape + (plan.per_pose,) + values.shape[grid.ndim:])

@@ -15,7 +15,7 @@ from typing import Any, Iterable
 from .plan import Plan
 
 # Bumped whenever the store's layout changes, so an old file is never read as a new one.
-STORE_FORMAT = 2
+STORE_FORMAT = 3
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class FieldId:
             "dynamics_expressions": dict(s.dynamics), "depends_on": s.depends_on,
             **plugins,
             # The batch layout fixes how the store file is cut.
-            "layout": (plan.poses_per_batch, plan.n_batches),
+            "layout": {"tile": plan.tile, "batches": plan.n_batches},
         }
         files = sorted({str(p.resolve()): file_digest(p) for p in _files_in(material, s.spec_dir)}.items())
         material = dict(material, files=files, store_format=STORE_FORMAT)

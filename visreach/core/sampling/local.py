@@ -11,12 +11,15 @@ import multiprocessing as mp
 import os
 import pickle
 import queue
+import shutil
 import signal
+import tempfile
 import threading
+import time
 import traceback
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass
-from typing import Callable
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
 
 from ..errors import UserError
 from ..signals import check_terminated, polled
@@ -34,9 +37,15 @@ def default_workers() -> int:
 
 @dataclass(frozen=True)
 class LocalExecutor:
-    """A process per worker on this machine (default: one per core this process may use)."""
+    """A process per worker on this machine (default: one per core this process may use).
+
+    Workers start for each run, or, inside `session()`, once for every run with the same plugins
+    (adaptive sampling's levels): a renderer's start (a second or more, shaders included) is then
+    paid once, not at every level.
+    """
 
     workers: int | None = None
+    _state: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n_workers(self) -> int:
@@ -46,76 +55,147 @@ class LocalExecutor:
     def where(self) -> str:
         return ""
 
+    @contextmanager
+    def session(self) -> Iterator[None]:
+        """Keep the workers between runs inside (they are rebuilt only if the plugins change)."""
+        self._state["keep"] = self._state.get("keep", 0) + 1
+        try:
+            yield
+        finally:
+            self._state["keep"] -= 1
+            if not self._state["keep"] and (pool := self._state.pop("pool", None)):
+                pool.close()
+
     def run(self, recipe: Recipe, batches: list[int], on_result: OnResult) -> list[float]:
         """Sample `batches`, calling on_result(batch, field, controls, diagnostics) as each finishes;
-        returns each worker's peak resident memory in MB."""
+        returns each worker's peak resident memory in MB (none inside a session: its workers live on)."""
         if not batches:
             return []
         with polled():
-            return self._run(recipe, batches, on_result)
-
-    def _run(self, recipe: Recipe, batches: list[int], on_result: OnResult) -> list[float]:
-        if self.n_workers <= 1:
-            worker = Worker(recipe, 0)
+            pool = self._state.pop("pool", None)
+            if pool is not None and not pool.serves(recipe):
+                pool.close()
+                pool = None
+            if pool is None:
+                n = self.n_workers if self._state.get("keep") else min(self.n_workers, len(batches))
+                pool = _Pool(recipe, n)
             try:
-                for b in batches:
-                    on_result(*worker.run(b))
-                    check_terminated()
-            finally:
-                peak = worker.close()
-            return [peak]
-        return _run_pool(recipe, batches, min(self.n_workers, len(batches)), on_result)
+                pool.run(recipe, batches, on_result)
+            except BaseException:
+                pool.close(graceful=False)
+                raise
+            if self._state.get("keep"):
+                self._state["pool"] = pool
+                return []
+            return pool.close()
 
 
-def _run_pool(recipe: Recipe, batches: list[int], n: int, on_result: OnResult) -> list[float]:
-    ctx = mp.get_context("spawn")
-    tasks, results = ctx.Queue(), ctx.Queue()
-    procs: list = []
-    peaks: dict[int, float] = {}
-    try:
+class _Pool:
+    """Live workers: this process itself for one, else spawned processes fed through one queue.
+
+    A run's recipe travels to the processes as a file named in every task, so a worker that sees a
+    new file takes the new grid and tasks but keeps its plugins.
+    """
+
+    def __init__(self, recipe: Recipe, n: int):
+        self.key = _plugins(recipe)
+        self.n = n
+        self.procs: list = []
+        self.peaks: dict[int, float] = {}
+        self.jobs = 0
+        if n <= 1:
+            self.worker = Worker(recipe, 0)
+            return
+        self.dir = tempfile.mkdtemp(prefix="visreach-jobs-")
+        ctx = mp.get_context("spawn")
+        self.tasks, self.results = ctx.Queue(), ctx.Queue()
+        try:
+            with _ctrl_c_held() as launching:
+                for i in range(n):
+                    p = ctx.Process(target=_serve, args=(recipe, i, os.getpid(), self.tasks, self.results), daemon=True,
+                                    name=f"visreach-sampler-{i}")
+                    with launching():
+                        p.start()
+                    self.procs.append(p)
+        except BaseException:
+            self.close(graceful=False)
+            raise
+
+    def serves(self, recipe: Recipe) -> bool:
+        return _plugins(recipe) == self.key
+
+    def run(self, recipe: Recipe, batches: list[int], on_result: OnResult) -> None:
+        if self.n <= 1:
+            self.worker.pipeline.recipe = recipe
+            for b in batches:
+                on_result(*self.worker.run(b))
+                check_terminated()
+            return
+        self.jobs += 1
+        job = os.path.join(self.dir, f"job-{self.jobs}.pickle")
+        with open(job, "wb") as fh:
+            pickle.dump(recipe, fh)
         for b in batches:
-            tasks.put(b)
-        for _ in range(n):
-            tasks.put(None)
-        with _ctrl_c_held() as launching:
-            for i in range(n):
-                p = ctx.Process(target=_serve, args=(recipe, i, os.getpid(), tasks, results), daemon=True,
-                                name=f"visreach-sampler-{i}")
-                with launching():
-                    p.start()
-                procs.append(p)
+            self.tasks.put((job, b))
         left = len(batches)
-        while left or len(peaks) < n:
+        while left:
             try:
-                kind, index, payload = results.get(timeout=0.5)
+                kind, index, payload = self.results.get(timeout=0.5)
             except queue.Empty:
                 check_terminated()
-                _check_alive(procs, peaks)
+                _check_alive(self.procs, self.peaks)
                 continue
             check_terminated()
             if kind == "done":
                 on_result(*payload)
                 left -= 1
-            elif kind == "closed":
-                peaks[index] = payload
             else:
-                error, text = payload
-                if isinstance(error, UserError):
-                    raise error
-                raise RuntimeError(f"sampling worker {index} failed:\n{text}")
-        for p in procs:
-            p.join(timeout=10)
-    finally:
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
-        for p in procs:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.kill()
-        tasks.cancel_join_thread()
-        results.cancel_join_thread()
-    return [peaks[i] for i in sorted(peaks)]
+                self._failed(index, payload)
+
+    def _failed(self, index: int, payload) -> None:
+        error, text = payload
+        if isinstance(error, UserError):
+            raise error
+        raise RuntimeError(f"sampling worker {index} failed:\n{text}")
+
+    def close(self, graceful: bool = True) -> list[float]:
+        """Stop the workers (at once unless `graceful`); each one's peak resident memory in MB, of
+        those that stopped in time."""
+        if self.n <= 1:
+            return [self.worker.close()]
+        try:
+            alive = [i for i, p in enumerate(self.procs) if p.is_alive()] if graceful else []
+            for _ in alive:
+                self.tasks.put(None)
+            deadline = time.monotonic() + 10
+            while any(i not in self.peaks for i in alive) and time.monotonic() < deadline:
+                try:
+                    kind, index, payload = self.results.get(timeout=0.5)
+                except queue.Empty:
+                    if all(i in self.peaks or not self.procs[i].is_alive() for i in alive):
+                        break
+                    continue
+                if kind == "closed":
+                    self.peaks[index] = payload
+            for i in alive:
+                self.procs[i].join(timeout=10)
+        finally:
+            for p in self.procs:
+                if p.is_alive():
+                    p.terminate()
+            for p in self.procs:
+                p.join(timeout=5)
+                if p.is_alive():
+                    p.kill()
+            self.tasks.cancel_join_thread()
+            self.results.cancel_join_thread()
+            shutil.rmtree(self.dir, ignore_errors=True)
+        return [self.peaks[i] for i in sorted(self.peaks)]
+
+
+def _plugins(recipe: Recipe) -> bytes:
+    """What building a worker's plugins depends on: equal bytes, the same plugins."""
+    return pickle.dumps((recipe.system, recipe.dynamics, recipe.sensor, recipe.policy))
 
 
 @contextmanager
@@ -161,15 +241,22 @@ def _check_alive(procs, peaks) -> None:
 
 
 def _serve(recipe: Recipe, index: int, parent: int, tasks, results) -> None:
-    """A worker process: batches from `tasks` until a None, results and then its peak memory back.
+    """A worker process: (job file, task) pairs from `tasks` until a None, each result and then its
+    peak memory back. A new job file brings a new grid and tasks for the same plugins.
 
     Ctrl-C is left to the parent (see _ctrl_c_held), which stops the workers.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # already, unless launched from another thread
     try:
         worker = Worker(recipe, index, parent=parent)
-        while (batch := tasks.get()) is not None:
-            results.put(("done", index, worker.run(batch)))
+        current = None
+        while (message := tasks.get()) is not None:
+            job, task = message
+            if job != current:
+                with open(job, "rb") as fh:
+                    worker.pipeline.recipe = pickle.load(fh)
+                current = job
+            results.put(("done", index, worker.run(task)))
         results.put(("closed", index, worker.close()))
     except BaseException as exc:  # the parent decides what to show; this process just reports
         try:

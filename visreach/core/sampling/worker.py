@@ -13,7 +13,8 @@ import resource
 import signal
 import sys
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Mapping
 
 import numpy as np
 
@@ -25,6 +26,16 @@ PR_SET_PDEATHSIG = 1
 
 
 @dataclass(frozen=True)
+class Known:
+    """A batch's poses that were sampled already (a coarser level's nodes): not rendered again."""
+
+    mask: np.ndarray  # [b] bool, in the batch's pose order
+    field: np.ndarray  # [k, per_pose, n] for the k poses of the mask
+    controls: np.ndarray  # [k, per_pose, m]
+    diagnostics: dict[str, np.ndarray]  # name -> [k, per_pose]
+
+
+@dataclass(frozen=True)
 class Recipe:
     """What a worker needs to build its own plugins: picklable, no live objects."""
 
@@ -33,6 +44,8 @@ class Recipe:
     sensor: object
     policy: object
     plan: Plan
+    tasks: tuple[tuple[int, ...], ...] = ()  # task -> its tiles (none: task b is tile b)
+    known: Mapping[int, Known] = field(default_factory=dict)  # tile -> its poses sampled already
 
 
 class Pipeline:
@@ -44,9 +57,37 @@ class Pipeline:
         self.policy = recipe.policy.create(recipe.system)
         self.dynamics = recipe.dynamics.create(recipe.system)
 
-    def run(self, batch: int):
+    def run(self, task: int):
+        """(task, field, controls, diagnostics) for the task's tiles, their poses in tile order."""
+        plan, recipe = self.recipe.plan, self.recipe
+        tiles = recipe.tasks[task] if recipe.tasks else (task,)
+        parts = [plan.batch_states(t) for t in tiles]
+        poses = np.concatenate([p for p, _ in parts])
+        states = np.concatenate([s for _, s in parts])
+        known = [recipe.known[t] for t in tiles if t in recipe.known]
+        if not known:
+            return (task, *self.compute(poses, states))
+        mask = np.concatenate([recipe.known[t].mask if t in recipe.known else np.zeros(plan.size(t), bool)
+                               for t in tiles])
+        todo = ~mask
+        b, n = poses.shape[0], states.shape[1]
+        field_ = np.empty((b, plan.per_pose, n))
+        controls = np.empty((b, plan.per_pose, known[0].controls.shape[-1]))
+        diagnostics = {k: np.empty((b, plan.per_pose)) for k in known[0].diagnostics}
+        field_[mask] = np.concatenate([k.field for k in known])
+        controls[mask] = np.concatenate([k.controls for k in known])
+        for name in diagnostics:
+            diagnostics[name][mask] = np.concatenate([k.diagnostics[name] for k in known])
+        if todo.any():
+            f, u, d = self.compute(poses[todo], states.reshape(b, plan.per_pose, n)[todo].reshape(-1, n))
+            field_[todo], controls[todo] = f, u
+            for k, v in d.items():
+                diagnostics[k][todo] = v
+        return task, field_, controls, diagnostics
+
+    def compute(self, poses: np.ndarray, states: np.ndarray):
+        """(field [b, per_pose, n], controls [b, per_pose, m], diagnostics {name: [b, per_pose]})."""
         plan, system = self.recipe.plan, self.recipe.system
-        poses, states = plan.batch_states(batch)
         observations = self.sensor.observe(poses)
         features = self.policy.encode(observations)
         del observations  # the images are the largest thing a batch holds; do not carry them to the next
@@ -58,7 +99,7 @@ class Pipeline:
         _check_finite(states, system, controls=controls, field=field)
         b = poses.shape[0]
         diagnostics = {k: np.asarray(v, dtype=np.float64).reshape(b, plan.per_pose) for k, v in action.diagnostics.items()}
-        return (batch, field.reshape(b, plan.per_pose, -1), controls.reshape(b, plan.per_pose, -1), diagnostics)
+        return field.reshape(b, plan.per_pose, -1), controls.reshape(b, plan.per_pose, -1), diagnostics
 
     def close(self) -> None:
         for plugin in (self.sensor, self.policy, self.dynamics):

@@ -16,7 +16,7 @@ def variants_json(ctx) -> dict:
                               "label": a.label} for a in d.grid.axes},
             "sample_grid": {a.name: a.points for a in d.sample_grid.axes},
             "tube_cells": int(d.tube.sum()), "tube_volume_fraction": d.volume_fraction,
-            "estimates": estimate_map(d), "reference": n == ctx.reference,
+            "estimates": estimate_map(d), "reference": n == ctx.reference, "sampling_levels": d.levels,
         }
     return out
 
@@ -52,6 +52,17 @@ def build(ctx) -> list:
     grows = [[a.name, a.label or "-", a.unit or "-", f"[{a.lo:g}, {a.hi:g}]", a.points,
               d.sample_grid.axis(a.name).points, "yes" if a.periodic else "no"] for a in d.grid.axes]
     parts.append(H.table(["state", "label", "unit", "range", "solve points", "sample points", "periodic"], grows, (4, 5)))
+    lrows = [[n, lv["level"], " x ".join(map(str, lv["sample_grid"].values())),
+              f"{lv['batches']} of {lv['of_batches']}", f"{lv['observations']:,}", f"{lv['rendered']:,}",
+              lv.get("solves", 1), f"{lv['tube_cells']:,}",
+              "-" if lv["tube_change_cells"] is None else f"{lv['tube_change_cells']:,}"]
+             for n, d in ctx.datas.items() for lv in d.levels]
+    if lrows:
+        parts.append("<h3>Adaptive sampling</h3><p>Each level halves the sample spacing and samples only the "
+                     "tiles near the latest tube's boundary; observations are what the level's store holds, "
+                     "rendered what this run rendered.</p>")
+        parts.append(H.table(["variant", "level", "sample grid", "tiles", "observations", "rendered", "solves",
+                              "tube cells", "cells changed"], lrows, (1, 4, 5, 6, 7, 8)))
     srows = []
     for fs in ctx.sets:
         j = {"kind": fs.kind, "in_tube_of": fs.actual, "not_in_tube_of": fs.reference}
