@@ -37,8 +37,12 @@ failure: abs(px) >= 10
 analysis:
   type: brt
   horizon: 8.0
-  # As the paper did: the controller sampled on a coarser grid, the tube solved on 101^3.
+  # The paper sampled the controller uniformly on 41 x 101 x 41 and solved the tube on 101^3. Here
+  # that grid is the finest level of adaptive sampling: all of 11 x 26 x 11 first, then only the
+  # tiles near the tube's boundary at 21 x 51 x 21 and at 41 x 101 x 41 (docs/spec.md). For the
+  # paper's recipe as it was: --set analysis.sampling.mode=uniform
   sample_points: {px: 41, py: 101, theta: 41}
+  sampling: {mode: adaptive, start: {px: 11, py: 26, theta: 11}, band: 1}
   solver: {type: levelset, config: {accuracy: low}}
 
 report:

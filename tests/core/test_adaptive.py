@@ -204,3 +204,22 @@ def test_a_finer_level_copies_the_coarser_nodes_it_contains(tmp_path):
         for b in np.flatnonzero(done):
             rows = plan.rows(b)
             np.testing.assert_array_equal(a["field"][rows], u["field"][rows])
+
+
+def test_the_report_lists_each_level_with_its_renders_and_tube_change(tmp_path):
+    from visreach import api
+
+    (result,) = api.verify(load_spec(spec(tmp_path)), tmp_path / "run", workers=1, log=lambda m: None)
+    html = (tmp_path / "run" / "report.html").read_text()
+    assert "<h3>Adaptive sampling</h3>" in html
+    table = html.split("<h3>Adaptive sampling</h3>")[1].split("</table>")[0]
+    for level in result.levels:
+        grid = " x ".join(map(str, level["sample_grid"].values()))
+        assert grid in table and f"{level['batches']} of {level['of_batches']}" in table
+        assert f"{level['rendered']:,}" in table and f"{level['tube_cells']:,}" in table
+    # and reading the run back gives the same table (the levels come from summary.json)
+    from visreach.cli.main import main
+
+    main(["report", str(spec(tmp_path)), "--run", str(tmp_path / "run"), "--no-simulate", "--quiet"])
+    again = (tmp_path / "run" / "report.html").read_text()
+    assert again.split("<h3>Adaptive sampling</h3>")[1].split("</table>")[0] == table

@@ -14,7 +14,8 @@ SPECS = Path(__file__).resolve().parents[2] / "specs"
 
 def test_morning_night_and_ideal_side_by_side(tmp_path):
     overrides = ["system.states.px.points=23", "system.states.py.points=4", "system.states.theta.points=21",
-                 "analysis.sample_points.px=12", "analysis.sample_points.py=4", "analysis.sample_points.theta=11"]
+                 "analysis.sample_points.px=12", "analysis.sample_points.py=4", "analysis.sample_points.theta=11",
+                 "analysis.sampling.mode=uniform"]
     loaded = load_spec(SPECS / "taxinet.yaml", overrides)
     results = {r.variant.name: r for r in verify(loaded, tmp_path / "run", workers=1, log=lambda m: None)}
     morning, ideal, night = results["nominal"], results["ideal"], results["night"]

@@ -12,7 +12,8 @@ from visreach.core.loader import load_spec
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 SMALL = ["system.states.px.points=23", "system.states.py.points=4", "system.states.theta.points=21",
-         "analysis.sample_points.px=12", "analysis.sample_points.py=4", "analysis.sample_points.theta=11"]
+         "analysis.sample_points.px=12", "analysis.sample_points.py=4", "analysis.sample_points.theta=11",
+         "analysis.sampling.mode=uniform"]
 VERDICTS = ("caused by region [", "no single region explains it")
 
 
