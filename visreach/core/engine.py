@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -118,8 +118,8 @@ def verify_adaptive(variant: Variant, out: Path, executor, reporter: Reporter, l
     s = variant.spec.analysis.sampling
     mode = variant.spec.analysis.type
     levels = Levels.make(variant.grid, variant.sample_grid, s.start, s.max_levels)
-    # The field handed to the solver is already on the solve grid (the hierarchy, combined).
-    on_grid = replace(variant, sample_grid=variant.grid)
+    # The hierarchy is combined onto the finest level's grid (the spec's sample grid), which the
+    # solve then interpolates onto its own grid as it does a uniform field.
     hierarchy, info, before, timings = [], [], None, {"sampling_s": 0.0, "solve_s": 0.0}
     with getattr(executor, "session", nullcontext)():  # the workers (and renderers) live through the levels
         for level, grid in enumerate(levels.grids):
@@ -143,9 +143,9 @@ def verify_adaptive(variant: Variant, out: Path, executor, reporter: Reporter, l
                 wanted |= new
                 sampled = sample_batches(variant, grid, sorted(wanted), out, executor, reporter, log, hierarchy[:level])
                 hierarchy[level:] = [(grid, sampled.arrays)]
-                field_ = combine(hierarchy, variant.grid)
+                field_ = combine(hierarchy, variant.sample_grid)
                 t1 = time.perf_counter()
-                solution, target, obstacle = solve_variant(on_grid, field_, reporter)
+                solution, target, obstacle = solve_variant(variant, field_, reporter)
                 timings["sampling_s"] += t1 - t0
                 timings["solve_s"] += time.perf_counter() - t1
                 rendered += sampled.rendered
@@ -166,7 +166,7 @@ def verify_adaptive(variant: Variant, out: Path, executor, reporter: Reporter, l
             before = failing
             if changed == 0:
                 break
-    result = VariantResult(on_grid, field_, target, obstacle, solution, failing, timings,
+    result = VariantResult(variant, field_, target, obstacle, solution, failing, timings,
                            all(level["rendered"] == 0 for level in info), sampled.store, info)
     log(f"[{variant.name}] tube volume {result.volume_fraction:.2%} of the grid after {len(info)} level(s); "
         f"solves {timings['solve_s']:.1f} s; sampling {timings['sampling_s']:.1f} s")
