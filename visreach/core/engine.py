@@ -62,9 +62,10 @@ class Sampled:
 
 
 def sample_batches(variant: Variant, grid: Grid, wanted: list[int] | None, out: Path, executor, reporter: Reporter,
-                   log: Log, coarser: list | None = None) -> Sampled:
+                   log: Log, coarser: list | None = None, first: bool = True) -> Sampled:
     """Sample the `wanted` batches (all: None) of `grid`, with the store's reuse and resume; poses
-    that are nodes of a `coarser` level's grid (grid, arrays) it sampled are copied, not rendered."""
+    that are nodes of a `coarser` level's grid (grid, arrays) it sampled are copied, not rendered.
+    `first`: the variant's first call (later ones, adaptive levels, reuse its workers)."""
     if not hasattr(executor, "run"):
         executor = LocalExecutor(workers=executor)
     plan = Plan.make(grid, variant.system.depends_on, variant.spec.analysis.batch_size)
@@ -83,12 +84,12 @@ def sample_batches(variant: Variant, grid: Grid, wanted: list[int] | None, out: 
     if not todo:
         note(f"field reused from {store.path}")
     else:
-        if done[wanted].any():
+        if done[wanted].any() and first:
             note(f"resuming: {int(done[wanted].sum())} of {len(wanted)} batches already stored")
         note(f"sampling {states:,} states ({poses(todo) - copied:,} observations"
              + (f"; {copied:,} more copied from the coarser level" if copied else "")
              + f") with {executor.n_workers} worker(s){executor.where}")
-        if getattr(variant.sensor.registration.cls, "renders", False):
+        if first and getattr(variant.sensor.registration.cls, "renders", False):
             note("starting renderer (first picture compiles shaders)")
         tasks = plan.tasks(todo)
         recipe = Recipe(variant.system, variant.dynamics, variant.sensor, variant.policy, plan, tasks, known)
@@ -141,7 +142,8 @@ def verify_adaptive(variant: Variant, out: Path, executor, reporter: Reporter, l
                     if rounds and not new:
                         break
                 wanted |= new
-                sampled = sample_batches(variant, grid, sorted(wanted), out, executor, reporter, log, hierarchy[:level])
+                sampled = sample_batches(variant, grid, sorted(wanted), out, executor, reporter, log, hierarchy[:level],
+                                         first=not (level or rounds))
                 hierarchy[level:] = [(grid, sampled.arrays)]
                 field_ = combine(hierarchy, variant.sample_grid)
                 t1 = time.perf_counter()
