@@ -112,6 +112,8 @@ def test_a_killed_adaptive_run_resumes_at_its_level(tmp_path):
     ("  sampling: {mode: adaptive, start: {x: 129, th: 9}}\n", "finer than the solve grid"),
     ("  sampling: {mode: adaptive, start: {x: 9, v: 9}}\n", "'v' is not a state"),
     ("  sampling: {mode: adaptive}\n", "needs the start grid"),
+    ("  sample_points: {x: 17, th: 17}\n  sampling: {mode: adaptive, start: {x: 33, th: 9}}\n",
+     r"finer than the finest level, analysis.sample_points.x \(17 points\)"),
 ])
 def test_bad_adaptive_configs_are_refused(tmp_path, sampling, message):
     with pytest.raises(UserError, match=message):
