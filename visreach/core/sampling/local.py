@@ -18,7 +18,7 @@ import threading
 import time
 import traceback
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Iterator
 
 from ..errors import UserError
@@ -109,10 +109,14 @@ class _Pool:
         self.dir = tempfile.mkdtemp(prefix="visreach-jobs-")
         ctx = mp.get_context("spawn")
         self.tasks, self.results = ctx.Queue(), ctx.Queue()
+        # Only the plugins go with the launch; the tasks (and copied nodes) of a run come in its job
+        # file. A launch's arguments go through a pipe the new process reads only as it imports:
+        # large ones would hold this process (ignoring Ctrl-C) until then.
+        plugins = replace(recipe, tasks=(), known={})
         try:
             with _ctrl_c_held() as launching:
                 for i in range(n):
-                    p = ctx.Process(target=_serve, args=(recipe, i, os.getpid(), self.tasks, self.results), daemon=True,
+                    p = ctx.Process(target=_serve, args=(plugins, i, os.getpid(), self.tasks, self.results), daemon=True,
                                     name=f"visreach-sampler-{i}")
                     with launching():
                         p.start()
