@@ -77,24 +77,29 @@ def sample_batches(variant: Variant, grid: Grid, wanted: list[int] | None, out: 
     done = store.done(note)
     wanted = list(range(plan.n_batches)) if wanted is None else list(wanted)
     todo = [b for b in wanted if not done[b]]
+    held = sorted(set(np.flatnonzero(done).tolist()) | set(todo))
     poses = lambda batches: sum(plan.size(b) for b in batches)  # noqa: E731
-    known = known_poses(plan, coarser, todo) if coarser else {}
+    # The coarser nodes in every held batch: those of the batches to sample are copied now, those of
+    # the others were copied when they were sampled.
+    nested = known_poses(plan, coarser, held) if coarser else {}
+    known = {b: nested[b] for b in todo if b in nested}
     copied = sum(int(k.mask.sum()) for k in known.values())
-    states = (poses(todo) - copied) * plan.per_pose
+    observe = poses(todo) - copied
+    states = observe * plan.per_pose
+    total = poses(wanted) * plan.per_pose
     if not todo:
         note(f"field reused from {store.path}")
     else:
         if done[wanted].any() and first:
             note(f"resuming: {int(done[wanted].sum())} of {len(wanted)} batches already stored")
-        note(f"sampling {states:,} states ({poses(todo) - copied:,} observations"
+        note(f"sampling {states:,} states ({observe:,} observations"
              + (f"; {copied:,} more copied from the coarser level" if copied else "")
              + f") with {executor.n_workers} worker(s){executor.where}")
         if first and getattr(variant.sensor.registration.cls, "renders", False):
             note("starting renderer (first picture compiles shaders)")
         tasks = plan.tasks(todo)
         recipe = Recipe(variant.system, variant.dynamics, variant.sensor, variant.policy, plan, tasks, known)
-        with reporter.task(f"sampling {variant.name}", total=poses(wanted) * plan.per_pose,
-                           unit="states", completed=poses(wanted) * plan.per_pose - states) as advance, \
+        with reporter.task(f"sampling {variant.name}", total=total, unit="states", completed=total - states) as advance, \
                 store.writer() as fh:
             def on_result(task, f, u, diag):
                 store.write(fh, tasks[task], f, u, diag)
@@ -102,11 +107,8 @@ def sample_batches(variant: Variant, grid: Grid, wanted: list[int] | None, out: 
 
             executor.run(recipe, list(range(len(tasks))), on_result)
     raw = store.read(complete=len(wanted) == plan.n_batches)
-    held = set(np.flatnonzero(done).tolist()) | set(todo)
-    earlier = sorted(held - set(todo))
-    copies = copied + (sum(int(k.mask.sum()) for k in known_poses(plan, coarser, earlier).values())
-                       if coarser and earlier else 0)
-    return Sampled({k: plan.to_grid(v) for k, v in raw.items()}, store.path, poses(todo) - copied, poses(held), copies)
+    copies = sum(int(k.mask.sum()) for k in nested.values())
+    return Sampled({k: plan.to_grid(v) for k, v in raw.items()}, store.path, observe, poses(held), copies)
 
 
 def verify_adaptive(variant: Variant, out: Path, executor, reporter: Reporter, log: Log) -> VariantResult:

@@ -1,11 +1,12 @@
 """The field store: one HDF5 file per sampled field, named by the field's key (sampling.identity).
 
 Batches (the plan's tiles) are written as their task finishes and marked done, each with a SHA-256
-digest of its data, only after that data is flushed. So a run that is interrupted resumes from what it had, a re-solve reuses the
-field without sampling again, and a batch whose bytes changed on disk (a bad sector, a stray write)
-is found on reuse and sampled again, never used. A file that cannot be opened or read is set aside
-under another name (kept for a look) and sampled afresh. The file's full size is reserved on disk
-when it is created: a full disk is then a clear error up front, not a crash halfway.
+digest of its data, only after that data is flushed. So a run that is interrupted resumes from what
+it had, a re-solve reuses the field without sampling again, and a batch whose bytes changed on disk
+(a bad sector, a stray write) is found on reuse and sampled again, never used. A file that cannot
+be opened or read is set aside under another name (kept for a look) and sampled afresh. The file's
+full size is reserved on disk when it is created: a full disk is then a clear error up front, not a
+crash halfway.
 """
 
 from __future__ import annotations

@@ -72,36 +72,29 @@ def config_issues(sampling, solve: Grid, depends_on: tuple[str, ...], sample: Gr
 
 def boundary(value: np.ndarray, grid: Grid) -> np.ndarray:
     """Nodes whose sign of `value` differs from a neighbour's: the tube's boundary, one node thick."""
-    inside = value <= 0
-    edge = np.zeros_like(inside)
-    for d, a in enumerate(grid.axes):
-        if a.periodic:
-            edge |= inside != np.roll(inside, 1, axis=d)
-            edge |= inside != np.roll(inside, -1, axis=d)
-        else:
-            lo = [slice(None)] * grid.ndim
-            hi = [slice(None)] * grid.ndim
-            lo[d], hi[d] = slice(None, -1), slice(1, None)
-            diff = inside[tuple(lo)] != inside[tuple(hi)]
-            edge[tuple(lo)] |= diff
-            edge[tuple(hi)] |= diff
-    return edge
+    return neighbours_differ(value <= 0, grid, np.not_equal)
 
 
 def jumps(controls: np.ndarray, grid: Grid, threshold: float) -> np.ndarray:
     """Nodes where some control differs from a neighbour's by more than `threshold`."""
+    return neighbours_differ(controls, grid, lambda a, b: (np.abs(a - b) > threshold).any(axis=-1))
+
+
+def neighbours_differ(values: np.ndarray, grid: Grid, differ) -> np.ndarray:
+    """Both nodes of every pair of neighbours (along each axis, across a periodic axis's seam too)
+    whose grid-shaped `values` (trailing dims allowed) `differ(here, there)` says are different."""
     marked = np.zeros(grid.shape, bool)
     for d, a in enumerate(grid.axes):
         if a.periodic:
-            big = (np.abs(controls - np.roll(controls, 1, axis=d)) > threshold).any(axis=-1)
-            marked |= big | np.roll(big, -1, axis=d)
+            pair = differ(values, np.roll(values, -1, axis=d))  # node i and node i + 1
+            marked |= pair | np.roll(pair, 1, axis=d)
         else:
             lo = [slice(None)] * grid.ndim
             hi = [slice(None)] * grid.ndim
             lo[d], hi[d] = slice(None, -1), slice(1, None)
-            big = (np.abs(controls[tuple(lo)] - controls[tuple(hi)]) > threshold).any(axis=-1)
-            marked[tuple(lo)] |= big
-            marked[tuple(hi)] |= big
+            pair = differ(values[tuple(lo)], values[tuple(hi)])
+            marked[tuple(lo)] |= pair
+            marked[tuple(hi)] |= pair
     return marked
 
 
