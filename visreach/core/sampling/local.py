@@ -139,8 +139,12 @@ class _Pool:
         job = os.path.join(self.dir, f"job-{self.jobs}.pickle")
         with open(job, "wb") as fh:
             pickle.dump(recipe, fh)
-        for b in batches:
-            self.tasks.put((job, b))
+        # A Ctrl-C in the middle of the first put could leave the queue's feeder thread registered to
+        # be joined at exit, blocked on a pipe no worker reads any more: the run then never ends.
+        # So it is held until the tasks are queued (they go into a buffer: milliseconds).
+        with _ctrl_c_held():
+            for b in batches:
+                self.tasks.put((job, b))
         left = len(batches)
         while left:
             try:
