@@ -51,15 +51,16 @@ obstacles: {type: layout, config: {layout: layouts/office.yaml, states: [x, y], 
 analysis:
   type: brat
   horizon: 25.0       # the farthest corners are about 12 m of path from the goal at <= 0.6 m/s
-  # medium (ENO2 + RK2), not low: first-order upwinding smears the value over the 25 s horizon by
-  # more than the 0.3 m goal disc, and the reach-avoid set then collapses (the doomed set of any
-  # controller came out 79% of the free floor with low and 3% with medium on a 26 x 26 grid)
+  # semi-lagrangian, not levelset: the closed loop jumps (a heading that clears a door frame beside one
+  # that hits it), and a finite-difference scheme smears the value across such jumps at every CFL step,
+  # a fraction of a cell each, so the reach-avoid set erodes over the 25 s horizon: with levelset
+  # (medium, scaled levels) the expert's tube held 48% of the free floor and agreed with 66% of 200
+  # seeded rollouts. This solver traces each node's characteristic once for a step of 80 cells (9.6 s
+  # here) and interpolates the value three times in all (docs/indoor-navigation.md).
   # levels: scaled: the goal's level function ((x-11)^2 + (y-9.5)^2 - 0.09: -0.09 inside, up to 50 at
-  # the far corners) and the obstacles' each divided by its depth and clipped to [-1, 1]. The value jumps
-  # from about -0.05 to the path's nearest approach wherever a path that crashes lies beside one that
-  # reaches the goal; the scheme smears that lopsided jump and the tube shrank far behind the rollouts
-  # (the expert's tube 22.8% of the free floor with raw levels, 48.1% scaled; rollouts about 85%).
-  solver: {type: levelset, config: {accuracy: medium, levels: scaled}}
+  # the far corners) and the obstacles' each divided by its depth and clipped to [-1, 1], so that the
+  # value's jumps are of the same size on both sides (docs/solver.md).
+  solver: {type: semi-lagrangian, config: {cells: 80, substep: 1.0, levels: scaled}}
 
 variants:
   # The reference: the map expert's waypoint from the true pose, through the same planner. What

@@ -14,6 +14,7 @@ from visreach.plugins.dynamics.casadi import CasadiDynamics
 from visreach.plugins.policies.state_feedback import StateFeedback
 from visreach.plugins.sensors.state import StateSensor
 from visreach.plugins.solvers.levelset import LevelSetSolver
+from visreach.plugins.solvers.semilagrangian import SemiLagrangianSolver
 from visreach.testing import (
     check_dynamics,
     check_policy,
@@ -43,6 +44,7 @@ COVERED = {
     ("policies", "state-feedback"): "test_state_feedback",
     ("dynamics", "casadi"): "test_casadi",
     ("solvers", "levelset"): "test_levelset",
+    ("solvers", "semi-lagrangian"): "test_semi_lagrangian",
     ("sensors", "sapien-runway"): "test_sapien_runway",
     ("policies", "tiny-taxinet"): "test_tiny_taxinet",
     ("policies", "torch-estimator"): "test_torch_estimator",
@@ -63,7 +65,7 @@ def test_every_builtin_has_a_conformance_test():
         assert test in globals()
 
 
-@pytest.mark.parametrize("cls", [StateSensor, StateFeedback, CasadiDynamics, LevelSetSolver])
+@pytest.mark.parametrize("cls", [StateSensor, StateFeedback, CasadiDynamics, LevelSetSolver, SemiLagrangianSolver])
 def test_builtins_are_registered_under_their_names(cls):
     check_registered(cls)
 
@@ -88,6 +90,12 @@ def test_casadi():
 def test_levelset(mode):
     check_solver(LevelSetSolver, {"accuracy": "medium", "threads": 1}, problem=make_problem(mode, points=21),
                  invalid=[{"accuracy": "extreme"}, {"cfl": 2.0}], spawn=mode == "brt")
+
+
+@pytest.mark.parametrize("mode", ["brt", "brat"])
+def test_semi_lagrangian(mode):
+    check_solver(SemiLagrangianSolver, {"cells": 4, "threads": 1}, problem=make_problem(mode, points=21),
+                 invalid=[{"cells": 0}, {"substep": 2.0}, {"levels": "odd"}], spawn=mode == "brt")
 
 
 @pytest.fixture(scope="module")

@@ -33,3 +33,10 @@ def constant_field(grid: Grid, velocity) -> np.ndarray:
 
 def problem(grid, field, mode, target, horizon, **kw) -> Problem:
     return Problem(grid=grid, field=field, mode=mode, target=target, horizon=horizon, **kw)
+
+
+def run_sl(problem: Problem, progress=None, **config):
+    """The same problem through the semi-Lagrangian solver."""
+    from visreach.plugins.solvers.semilagrangian import SemiLagrangianConfig, SemiLagrangianSolver
+
+    return SemiLagrangianSolver(SemiLagrangianConfig(**config), None).solve(problem, progress)

@@ -13,7 +13,7 @@ import pytest
 from solver_helpers import grid2, mesh, problem, run
 
 from visreach.core.grid import Axis, Grid
-from visreach.plugins.solvers.levelset.solver import scaled_level
+from visreach.plugins.solvers.levels import scaled_level
 
 
 def transport_1d(n: int, levels: str, accuracy: str, T: float = 2.0):

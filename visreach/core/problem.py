@@ -5,8 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+import math
+
 import numpy as np
 
+from .errors import UserError
 from .grid import Grid
 
 Mode = Literal["brt", "brs", "brat"]
@@ -33,6 +36,36 @@ class Problem:
     obstacle: np.ndarray | None = None
     output_times: tuple[float, ...] = ()
     choose: Literal["min", "max"] | None = None
+
+    def check(self) -> None:
+        """Raise a UserError naming what is wrong: shapes that do not fit the grid, non-finite values, a bad
+        mode or choice, output times outside the horizon. Every solver calls it before it solves."""
+        grid = self.grid
+        if self.mode not in ("brt", "brs", "brat"):
+            raise UserError(f"unknown solve mode {self.mode!r}; expected brt, brs or brat")
+        if self.choose not in (None, "min", "max"):
+            raise UserError(f"unknown choice {self.choose!r} over the candidate fields; expected min or max")
+        if self.choose is None and self.field.shape != grid.shape + (grid.ndim,):
+            raise UserError(f"the field has shape {self.field.shape}, expected {grid.shape + (grid.ndim,)}")
+        if self.choose is not None and (self.field.ndim != grid.ndim + 2 or self.field.shape[0] < 1
+                                        or self.field.shape[1:] != grid.shape + (grid.ndim,)):
+            raise UserError(f"the candidate fields have shape {self.field.shape}, expected "
+                            f"(K,) + {grid.shape + (grid.ndim,)}")
+        if self.target.shape != grid.shape:
+            raise UserError(f"the target has shape {self.target.shape}, expected {grid.shape}")
+        if self.obstacle is not None and self.obstacle.shape != grid.shape:
+            raise UserError(f"the obstacle has shape {self.obstacle.shape}, expected {grid.shape}")
+        if not (self.horizon >= 0 and math.isfinite(self.horizon)):
+            raise UserError(f"the horizon must be finite and >= 0, got {self.horizon}")
+        for name, arr in (("field", self.field), ("target", self.target), ("obstacle", self.obstacle)):
+            if arr is not None and not np.all(np.isfinite(arr)):
+                raise UserError(f"the {name} has non-finite values (NaN or inf) on the grid")
+        for t in self.output_times:
+            if not (0 <= t <= self.horizon):
+                raise UserError(f"output time {t} is outside [0, horizon={self.horizon}]")
+        for a in grid.axes:
+            if a.points < 2 and a.periodic:
+                raise UserError(f"periodic axis {a.name!r} needs at least 2 points")
 
 
 @dataclass(frozen=True)

@@ -14,5 +14,6 @@ BUILTINS = (
     "visreach.plugins.policies.waypoint_nav",
     "visreach.plugins.policies.monitored",
     "visreach.plugins.solvers.levelset",
+    "visreach.plugins.solvers.semilagrangian",
     "visreach.plugins.sets.layout",
 )

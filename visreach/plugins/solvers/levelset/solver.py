@@ -20,6 +20,7 @@ from visreach.core.contracts import Progress, Solver
 from visreach.core.errors import UserError
 from visreach.core.problem import Problem, Solution
 
+from ..levels import scaled_level
 from . import boundary
 from .integrators import INTEGRATORS
 from .schemes import SCHEMES, constants
@@ -134,39 +135,9 @@ class LevelSetSolver(Solver):
                 raise UserError("solver.backend is 'numba' but numba is not installed (pip install numba)")
         return {"scheme": scheme, "integrator": integrator, "device": device, "backend": backend}
 
-    # ------------------------------------------------------------------------------------------ checks
-    @staticmethod
-    def _check(problem: Problem) -> None:
-        grid = problem.grid
-        if problem.mode not in ("brt", "brs", "brat"):
-            raise UserError(f"unknown solve mode {problem.mode!r}; expected brt, brs or brat")
-        if problem.choose not in (None, "min", "max"):
-            raise UserError(f"unknown choice {problem.choose!r} over the candidate fields; expected min or max")
-        if problem.choose is None and problem.field.shape != grid.shape + (grid.ndim,):
-            raise UserError(f"the field has shape {problem.field.shape}, expected {grid.shape + (grid.ndim,)}")
-        if problem.choose is not None and (problem.field.ndim != grid.ndim + 2 or problem.field.shape[0] < 1
-                                           or problem.field.shape[1:] != grid.shape + (grid.ndim,)):
-            raise UserError(f"the candidate fields have shape {problem.field.shape}, expected "
-                            f"(K,) + {grid.shape + (grid.ndim,)}")
-        if problem.target.shape != grid.shape:
-            raise UserError(f"the target has shape {problem.target.shape}, expected {grid.shape}")
-        if problem.obstacle is not None and problem.obstacle.shape != grid.shape:
-            raise UserError(f"the obstacle has shape {problem.obstacle.shape}, expected {grid.shape}")
-        if not (problem.horizon >= 0 and math.isfinite(problem.horizon)):
-            raise UserError(f"the horizon must be finite and >= 0, got {problem.horizon}")
-        for name, arr in (("field", problem.field), ("target", problem.target), ("obstacle", problem.obstacle)):
-            if arr is not None and not np.all(np.isfinite(arr)):
-                raise UserError(f"the {name} has non-finite values (NaN or inf) on the grid")
-        for t in problem.output_times:
-            if not (0 <= t <= problem.horizon):
-                raise UserError(f"output time {t} is outside [0, horizon={problem.horizon}]")
-        for a in grid.axes:
-            if a.points < 2 and a.periodic:
-                raise UserError(f"periodic axis {a.name!r} needs at least 2 points")
-
     # ------------------------------------------------------------------------------------------ solve
     def solve(self, problem: Problem, progress: Progress | None = None) -> Solution:
-        self._check(problem)
+        problem.check()
         s = self.settings()
         started = _time.perf_counter()
         grid = problem.grid
@@ -265,24 +236,6 @@ class LevelSetSolver(Solver):
             info["snapshots_after_convergence"] = filled
         return Solution(value=value, time=tau, steps=steps, stop_reason=stop_reason,
                         snapshots=dict(sorted(snapshots.items())), info=info)
-
-
-def scaled_level(level: np.ndarray) -> np.ndarray:
-    """`level` divided by its depth on the grid (the largest -level) and clipped to [-1, 1].
-
-    The reach-avoid value is min over time of max(l, running max of -g), so any increasing map of l or
-    of g that keeps the sign leaves its zero level set as it is. The raw level functions of a small goal
-    and a large region are lopsided: inside the goal l is at least -r^2 (-0.09 for the indoor case's
-    0.3 m disc), outside it grows to tens, and the value jumps by that much where a path stops reaching
-    the goal (it crashes, or turns away). A scheme's numerical diffusion smears that jump over a few
-    cells; with a lopsided jump the smeared value crosses zero far on the reaching side, so the set
-    shrinks by a few cells at every such edge and step, and thin funnels (doorways) close. Scaled and
-    clipped, both sides of the jump are of the same size and the smeared zero stays near the middle.
-    """
-    depth = float(-level.min()) if level.size else 0.0
-    if not (depth > 0 and math.isfinite(depth)):
-        return level  # no node inside: nothing to balance
-    return np.clip(level / level.dtype.type(depth), -1, 1).astype(level.dtype, copy=False)
 
 
 class _NumbaEngine:
