@@ -7,6 +7,8 @@
     python scripts/indoor_check.py field RUN [--variant ideal]   # tube vs rollouts of the field it was solved on
     python scripts/indoor_check.py hypotheses [--images DIR]     # the paper's three failure hypotheses
     python scripts/indoor_check.py summary RUN --doomed M.npy    # failures of each variant, vision's outside the doomed set
+    python scripts/indoor_check.py rooms [--n 100]               # camera and expert reach, in train rooms and the held-out office
+    python scripts/indoor_check.py crashes RUN [--n 200]         # what the camera loop hits from vision-induced states
 
 `tube` reads RUN/results.h5 of `visreach verify specs/waypoint-nav.yaml --out RUN`, picks seeded
 random grid nodes that are free and more than one cell from the tube's boundary (every neighbour
@@ -195,10 +197,17 @@ def hypotheses(args):
     images = Path(args.images) if args.images else None
     if images:
         images.mkdir(parents=True, exist_ok=True)
+    datas = None
+    if args.run:
+        from visreach.analysis.data import from_h5
+
+        datas = from_h5(Path(args.run))
     for name, (x0, ablation) in HYPOTHESES.items():
         if args.only and name not in args.only:
             continue
         row = [name, f"start {x0}"]
+        if datas is not None:
+            row.append(_what_the_tubes_say(datas, x0))
         for label, overrides, variant in (("camera", [], "base"), ("ablated camera", ablation, "base"),
                                           ("expert", [], "ideal")):
             loaded = load_spec(SPEC, args.set + overrides)
@@ -219,6 +228,125 @@ def hypotheses(args):
                     Image.fromarray(to_rgb(obs[0])).resize((192, 192), Image.NEAREST).save(
                         images / f"{name}-{label.replace(' ', '-')}-{tag}.png")
         print("; ".join(row))
+
+
+def _what_the_tubes_say(datas, x0):
+    """The two tubes at the node nearest x0, and the vision-induced share of the free cells within 0.5 m
+    of it (every heading, v and omega): does the report see a failure there?"""
+    cam, ideal = datas["nominal"], datas["ideal"]
+    grid = cam.grid
+    i = grid.nearest_index(dict(zip(grid.names, x0)))
+    verdict = lambda d: "fails" if d.tube[i] else "reaches"  # noqa: E731
+    X, Y = np.meshgrid(grid.coordinates[0], grid.coordinates[1], indexing="ij")
+    near = np.hypot(X - x0[0], Y - x0[1]) <= 0.5
+    free = cam.obstacle > 0
+    vision = cam.tube & ~ideal.tube & free
+    share = vision[near].sum() / max(1, free[near].sum())
+    return (f"tubes at the nearest node: camera {verdict(cam)}, expert {verdict(ideal)}"
+            f" (vision-induced there: {'yes' if vision[i] else 'no'}); within 0.5 m {share:.0%} of the free cells vision-induced")
+
+
+# a goal per room: the spec's in the held-out office, and goals of the network's training set in two
+# train rooms (specs/models/waypoint_nav.json, train_goals)
+ROOM_GOALS = {"office": (11.0, 9.5), "kitchen": (13.798793891364863, 3.902755657606898),
+              "open-office": (5.824705604168251, 3.692310668887523)}
+
+
+def rooms(args):
+    """The camera's and the expert's closed loops towards a goal in each room, from seeded free starts in
+    that room (v = 0.3, omega = 0, any heading): does the network drive where it has seen the rooms?"""
+    from visreach.core.loader import load_spec
+    from visreach.core.simulate import ClosedLoop
+
+    for room, (gx, gy) in ROOM_GOALS.items():
+        if args.room and room not in args.room:
+            continue
+        goal = [f"goal=(x - {gx})**2 + (y - {gy})**2 <= 0.3**2", f"policy.config.goal=[{gx}, {gy}]",
+                f"variants.ideal.policy.config.goal=[{gx}, {gy}]",
+                # the whole floor, so that the spec's check finds the goal on the grid (rollouts use no grid)
+                "system.states.x.range=[0.0, 16.0]", "system.states.y.range=[0.0, 14.0]"]
+        loaded = load_spec(SPEC, args.set + goal)
+        loops = {"camera": ClosedLoop(loaded.base), "expert": ClosedLoop(loaded.variants["ideal"])}
+        expert = loops["expert"].policy.expert
+        rect = next(r.rect for r in expert.layout.spec.rooms if r.name == room)
+        rng = np.random.default_rng(args.seed)
+        pts = []
+        while len(pts) < args.n:
+            xy = rng.uniform(rect[:2], rect[2:], size=(4 * args.n, 2))
+            ok = np.isfinite(expert.cost(xy)) & (np.hypot(xy[:, 0] - gx, xy[:, 1] - gy) > 0.3)
+            pts.extend(xy[ok].tolist())
+        xy = np.array(pts[:args.n])
+        x0 = np.column_stack([xy, rng.uniform(-np.pi, np.pi, args.n), np.full(args.n, 0.3), np.zeros(args.n)])
+        row = [f"{room} (goal ({gx:.2f}, {gy:.2f}), {args.n} free starts in the room)"]
+        for label, loop in loops.items():
+            t = time.perf_counter()
+            r = loop.rollout(x0, horizon=loaded.base.spec.analysis.horizon, dt=0.1, hold=True)
+            crashed = np.isfinite(r.failure_time)
+            row.append(f"{label} reached {(~r.failed).mean():.0%}, crashed {crashed.mean():.0%} "
+                       f"({time.perf_counter() - t:.0f} s)")
+            loop.close()
+        print("; ".join(row), flush=True)
+
+
+def _struck(layout, xy):
+    """For each point, the footprint it lies nearest to (its kind and centre): what a crash there hit."""
+    out = []
+    for px, py in xy:
+        best, label = np.inf, ("outside", 0.0, 0.0)
+        for r in layout.footprints:
+            c, s = np.cos(r.yaw), np.sin(r.yaw)
+            lx, ly = c * (px - r.cx) + s * (py - r.cy), -s * (px - r.cx) + c * (py - r.cy)
+            d = np.hypot(max(abs(lx) - r.hx, 0.0), max(abs(ly) - r.hy, 0.0))
+            if d < best:
+                best, label = d, (r.kind, round(r.cx, 1), round(r.cy, 1))
+        out.append(label)
+    return out
+
+
+def crashes(args):
+    """Seeded vision-induced nodes (the camera's tube fails, the expert's reaches; more than one cell
+    inside that set), rolled out with the camera and the expert; the camera's crashes grouped by the
+    obstacle they hit. Which obstacles does vision cost, and from where?"""
+    from collections import Counter
+
+    from scipy import ndimage
+
+    from visreach.analysis.data import from_h5
+    from visreach.core.loader import load_spec
+    from visreach.core.simulate import ClosedLoop
+
+    loaded = load_spec(SPEC, args.set)
+    datas = from_h5(Path(args.run), loaded)
+    cam, ideal = datas["nominal"], datas["ideal"]
+    grid = cam.grid
+    vision = cam.tube & ~ideal.tube & (cam.obstacle > 0)
+    modes = ["wrap" if a.periodic else "nearest" for a in grid.axes]
+    deep = ndimage.minimum_filter(vision, size=3, mode=modes)
+    eligible = np.flatnonzero(deep.reshape(-1))
+    pick = np.random.default_rng(args.seed).choice(eligible, size=min(args.n, len(eligible)), replace=False)
+    idx = np.unravel_index(pick, grid.shape)
+    x0 = np.stack([grid.coordinates[d][i] for d, i in enumerate(idx)], axis=1)
+    results = {}
+    for name, variant in (("camera", loaded.base), ("expert", loaded.variants["ideal"])):
+        loop = ClosedLoop(variant)
+        results[name] = loop.rollout(x0, horizon=cam.horizon, dt=0.1, hold=True)
+        layout = loop.policy.expert.layout if name == "expert" else None
+        loop.close()
+    r, e = results["camera"], results["expert"]
+    crashed = np.isfinite(r.failure_time)
+    print(f"{len(x0)} vision-induced nodes ({len(eligible):,} more than a cell inside the set of {vision.sum():,}): "
+          f"camera reached the goal from {(~r.failed).sum()}, crashed from {crashed.sum()}, timed out from "
+          f"{(r.failed & ~crashed).sum()}; the expert reached it from {(~e.failed).sum()}")
+    ends = r.states[-1][crashed]
+    hit = _struck(layout, ends[:, :2])
+    starts = x0[crashed]
+    print("what the camera loop hit (nearest footprint at the crash):")
+    for (kind, cx, cy), n in Counter(hit).most_common():
+        rows = [i for i, h in enumerate(hit) if h == (kind, cx, cy)]
+        t = r.failure_time[crashed][rows]
+        ex = starts[rows[0]]
+        print(f"  {kind:12s} at ({cx:5.1f}, {cy:5.1f}): {n:3d} crashes ({n / crashed.sum():4.0%}), after {np.median(t):4.1f} s "
+              f"(median); e.g. from ({ex[0]:.2f}, {ex[1]:.2f}, {ex[2]:.2f}, {ex[3]:.2f}, {ex[4]:.2f})")
 
 
 def summary(args):
@@ -244,12 +372,15 @@ def summary(args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
-    for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary"):
+    for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary", "rooms", "crashes"):
         p = sub.add_parser(name)
         p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
         p.add_argument("--seed", type=int, default=0)
         if name == "reach":
             p.add_argument("--n", type=int, default=1000)
+        if name == "rooms":
+            p.add_argument("--n", type=int, default=100)
+            p.add_argument("--room", action="append", choices=sorted(ROOM_GOALS), help="only these rooms")
         if name == "doomed":
             p.add_argument("--avoid-only", action="store_true", help="no control avoids the obstacles")
             p.add_argument("--horizon", type=float, default=None)
@@ -261,15 +392,19 @@ def main():
         if name == "tube":
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
             p.add_argument("--json")
+        if name == "crashes":
+            p.add_argument("run")
+            p.add_argument("--n", type=int, default=200)
         if name == "summary":
             p.add_argument("run")
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
         if name == "hypotheses":
             p.add_argument("--images", help="folder for the first and last camera images of each rollout")
             p.add_argument("--only", action="append", choices=sorted(HYPOTHESES), help="run only these")
+            p.add_argument("--run", help="a verify run of the spec: also say what its tubes say at each start")
     args = ap.parse_args()
     {"reach": reach, "doomed": doomed, "tube": tube, "field": field, "hypotheses": hypotheses,
-     "summary": summary}[args.what](args)
+     "summary": summary, "rooms": rooms, "crashes": crashes}[args.what](args)
 
 
 if __name__ == "__main__":
