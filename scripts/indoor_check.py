@@ -326,13 +326,26 @@ def crashes(args):
     pick = np.random.default_rng(args.seed).choice(eligible, size=min(args.n, len(eligible)), replace=False)
     idx = np.unravel_index(pick, grid.shape)
     x0 = np.stack([grid.coordinates[d][i] for d, i in enumerate(idx)], axis=1)
-    results = {}
-    for name, variant in (("camera", loaded.base), ("expert", loaded.variants["ideal"])):
-        loop = ClosedLoop(variant)
-        results[name] = loop.rollout(x0, horizon=cam.horizon, dt=0.1, hold=True)
-        layout = loop.policy.expert.layout if name == "expert" else None
-        loop.close()
-    r, e = results["camera"], results["expert"]
+    from types import SimpleNamespace
+
+    from visreach.worlds.layout import load_layout
+
+    layout = load_layout(SPEC.parent / "layouts" / "office.yaml")
+    if args.reuse:  # the rollouts of an earlier `crashes --out` from the same nodes
+        saved = np.load(args.reuse)
+        if saved["starts"].shape != x0.shape or not np.allclose(saved["starts"], x0):
+            raise SystemExit(f"{args.reuse} holds other starts (another run, --n or --seed)")
+        end = saved["camera_end"]
+        r = SimpleNamespace(failed=saved["camera_failed"], failure_time=saved["camera_crash_time"],
+                            states=end[None])
+        e = SimpleNamespace(failed=saved["expert_failed"])
+    else:
+        results = {}
+        for name, variant in (("camera", loaded.base), ("expert", loaded.variants["ideal"])):
+            loop = ClosedLoop(variant)
+            results[name] = loop.rollout(x0, horizon=cam.horizon, dt=0.1, hold=True)
+            loop.close()
+        r, e = results["camera"], results["expert"]
     crashed = np.isfinite(r.failure_time)
     print(f"{len(x0)} vision-induced nodes ({len(eligible):,} more than a cell inside the set of {vision.sum():,}): "
           f"camera reached the goal from {(~r.failed).sum()}, crashed from {crashed.sum()}, timed out from "
@@ -345,8 +358,31 @@ def crashes(args):
         rows = [i for i, h in enumerate(hit) if h == (kind, cx, cy)]
         t = r.failure_time[crashed][rows]
         ex = starts[rows[0]]
+        at = ends[rows, :2]
         print(f"  {kind:12s} at ({cx:5.1f}, {cy:5.1f}): {n:3d} crashes ({n / crashed.sum():4.0%}), after {np.median(t):4.1f} s "
-              f"(median); e.g. from ({ex[0]:.2f}, {ex[1]:.2f}, {ex[2]:.2f}, {ex[3]:.2f}, {ex[4]:.2f})")
+              f"(median), crash points x {at[:, 0].min():.2f}-{at[:, 0].max():.2f} (median {np.median(at[:, 0]):.2f}), "
+              f"y {at[:, 1].min():.2f}-{at[:, 1].max():.2f}; e.g. from ({ex[0]:.2f}, {ex[1]:.2f}, {ex[2]:.2f}, {ex[3]:.2f}, {ex[4]:.2f})")
+    if args.out:
+        np.savez(args.out, starts=x0, camera_failed=r.failed, camera_crash_time=r.failure_time,
+                 camera_end=r.states[-1], expert_failed=e.failed)
+    if args.ablate:
+        # the counterfactual: the same crashed starts with the scene changed; a group whose crashes
+        # the change prevents is caused by what it changed
+        loop = ClosedLoop(load_spec(SPEC, args.set + args.ablate).base)
+        a = loop.rollout(starts, horizon=cam.horizon, dt=0.1, hold=True)
+        loop.close()
+        a_hit = _struck(layout, a.states[-1][:, :2])
+        a_crashed = np.isfinite(a.failure_time)
+        print(f"with {' '.join(args.ablate)}: of the {len(starts)} crashed starts {(~a.failed).sum()} reach the goal")
+        for (kind, cx, cy), n in Counter(hit).most_common():
+            rows = [i for i, h in enumerate(hit) if h == (kind, cx, cy)]
+            same = sum(1 for i in rows if a_crashed[i] and a_hit[i] == (kind, cx, cy))
+            other = Counter(f"{a_hit[i][0]} ({a_hit[i][1]:.1f}, {a_hit[i][2]:.1f})" for i in rows
+                            if a_crashed[i] and a_hit[i] != (kind, cx, cy))
+            timed_out = int((a.failed[rows] & ~a_crashed[rows]).sum())
+            print(f"  {kind:12s} at ({cx:5.1f}, {cy:5.1f}): {n:3d} crashes -> {int((~a.failed[rows]).sum()):3d} reach the goal, "
+                  f"{same:3d} crash there again, {sum(other.values()):3d} crash elsewhere"
+                  f"{' (' + ', '.join(f'{k}: {v}' for k, v in other.most_common(3)) + ')' if other else ''}, {timed_out} time out")
 
 
 def summary(args):
@@ -395,6 +431,10 @@ def main():
         if name == "crashes":
             p.add_argument("run")
             p.add_argument("--n", type=int, default=200)
+            p.add_argument("--out", help="save the starts and the rollouts' outcomes (.npz)")
+            p.add_argument("--reuse", help="take the rollouts from an earlier --out of the same nodes")
+            p.add_argument("--ablate", action="append", default=[],
+                           help="spec override KEY=VALUE for a counterfactual rerun of the crashed starts")
         if name == "summary":
             p.add_argument("run")
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
