@@ -288,21 +288,6 @@ def rooms(args):
         print("; ".join(row), flush=True)
 
 
-def _struck(layout, xy):
-    """For each point, the footprint it lies nearest to (its kind and centre): what a crash there hit."""
-    out = []
-    for px, py in xy:
-        best, label = np.inf, ("outside", 0.0, 0.0)
-        for r in layout.footprints:
-            c, s = np.cos(r.yaw), np.sin(r.yaw)
-            lx, ly = c * (px - r.cx) + s * (py - r.cy), -s * (px - r.cx) + c * (py - r.cy)
-            d = np.hypot(max(abs(lx) - r.hx, 0.0), max(abs(ly) - r.hy, 0.0))
-            if d < best:
-                best, label = d, (r.kind, round(r.cx, 1), round(r.cy, 1))
-        out.append(label)
-    return out
-
-
 def crashes(args):
     """Seeded vision-induced nodes (the camera's tube fails, the expert's reaches; more than one cell
     inside that set), rolled out with the camera and the expert; the camera's crashes grouped by the
@@ -351,15 +336,15 @@ def crashes(args):
           f"camera reached the goal from {(~r.failed).sum()}, crashed from {crashed.sum()}, timed out from "
           f"{(r.failed & ~crashed).sum()}; the expert reached it from {(~e.failed).sum()}")
     ends = r.states[-1][crashed]
-    hit = _struck(layout, ends[:, :2])
+    hit = layout.nearest_part(ends[:, :2])
     starts = x0[crashed]
     print("what the camera loop hit (nearest footprint at the crash):")
-    for (kind, cx, cy), n in Counter(hit).most_common():
-        rows = [i for i, h in enumerate(hit) if h == (kind, cx, cy)]
+    for part, n in Counter(hit).most_common():
+        rows = [i for i, h in enumerate(hit) if h == part]
         t = r.failure_time[crashed][rows]
         ex = starts[rows[0]]
         at = ends[rows, :2]
-        print(f"  {kind:12s} at ({cx:5.1f}, {cy:5.1f}): {n:3d} crashes ({n / crashed.sum():4.0%}), after {np.median(t):4.1f} s "
+        print(f"  {part:28s}: {n:3d} crashes ({n / crashed.sum():4.0%}), after {np.median(t):4.1f} s "
               f"(median), crash points x {at[:, 0].min():.2f}-{at[:, 0].max():.2f} (median {np.median(at[:, 0]):.2f}), "
               f"y {at[:, 1].min():.2f}-{at[:, 1].max():.2f}; e.g. from ({ex[0]:.2f}, {ex[1]:.2f}, {ex[2]:.2f}, {ex[3]:.2f}, {ex[4]:.2f})")
     if args.out:
@@ -371,16 +356,15 @@ def crashes(args):
         loop = ClosedLoop(load_spec(SPEC, args.set + args.ablate).base)
         a = loop.rollout(starts, horizon=cam.horizon, dt=0.1, hold=True)
         loop.close()
-        a_hit = _struck(layout, a.states[-1][:, :2])
+        a_hit = layout.nearest_part(a.states[-1][:, :2])
         a_crashed = np.isfinite(a.failure_time)
         print(f"with {' '.join(args.ablate)}: of the {len(starts)} crashed starts {(~a.failed).sum()} reach the goal")
-        for (kind, cx, cy), n in Counter(hit).most_common():
-            rows = [i for i, h in enumerate(hit) if h == (kind, cx, cy)]
-            same = sum(1 for i in rows if a_crashed[i] and a_hit[i] == (kind, cx, cy))
-            other = Counter(f"{a_hit[i][0]} ({a_hit[i][1]:.1f}, {a_hit[i][2]:.1f})" for i in rows
-                            if a_crashed[i] and a_hit[i] != (kind, cx, cy))
+        for part, n in Counter(hit).most_common():
+            rows = [i for i, h in enumerate(hit) if h == part]
+            same = sum(1 for i in rows if a_crashed[i] and a_hit[i] == part)
+            other = Counter(a_hit[i] for i in rows if a_crashed[i] and a_hit[i] != part)
             timed_out = int((a.failed[rows] & ~a_crashed[rows]).sum())
-            print(f"  {kind:12s} at ({cx:5.1f}, {cy:5.1f}): {n:3d} crashes -> {int((~a.failed[rows]).sum()):3d} reach the goal, "
+            print(f"  {part:28s}: {n:3d} crashes -> {int((~a.failed[rows]).sum()):3d} reach the goal, "
                   f"{same:3d} crash there again, {sum(other.values()):3d} crash elsewhere"
                   f"{' (' + ', '.join(f'{k}: {v}' for k, v in other.most_common(3)) + ')' if other else ''}, {timed_out} time out")
 

@@ -150,3 +150,20 @@ def test_a_third_party_map_format_supplies_obstacles_the_same_way(tmp_path, with
         load(tmp_path, "{type: discs, config: {file: missing.txt}}", registry=with_discs)
     (issue,) = info.value.issues
     assert issue.path == "obstacles.config.file" and "no discs file" in issue.message and issue.line == 11
+
+
+def test_a_crash_names_the_part_of_the_layout_it_hit(tmp_path, with_discs):
+    from visreach.analysis.trajectories import simulate
+
+    # the law heads straight for the goal (11, 9.5): from the kitchen at (11, 5.2) through the corridor's
+    # south wall (y = 6, no door at x = 11); from (10, 9.5) in the office it reaches the goal
+    variant = load(tmp_path, f"{{layout: {OFFICE}, inflate: 0.18}}").base
+    crash, reach = simulate(variant, np.array([[11.0, 5.2], [10.0, 9.5]]), horizon=2.0)
+    assert crash.failed and crash.hit == "wall at (9.7, 6.0)"
+    assert crash.hit in crash.outcome() and crash.to_json()["hit"] == crash.hit
+    assert not reach.failed and reach.hit is None
+    # a set source without named parts names nothing
+    (tmp_path / "map.txt").write_text("11 6 0.3\n")
+    discs = load(tmp_path, "{type: discs, config: {file: map.txt}}", registry=with_discs).base
+    (hit,) = simulate(discs, np.array([[11.0, 5.2]]), horizon=2.0)
+    assert hit.failed and hit.failure_time is not None and hit.hit is None

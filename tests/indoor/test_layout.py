@@ -114,3 +114,13 @@ def test_conditions_give_the_signed_distance_outside(layout):
     sd = layout.signed_distance(pts) - 0.18
     np.testing.assert_allclose(level[sd > 0], sd[sd > 0], atol=1e-9)
     assert ((level <= 0) == (sd <= 0)).all()
+
+
+def test_nearest_part_names_the_footprint_a_point_is_beside():
+    lay = parse_layout({**BASE, "furniture": [{"type": "box", "center": [3, 4], "size": [1, 1, 0.5]},
+                                              {"type": "table", "center": [7, 4], "size": [2, 1, 0.7]}]})
+    names = lay.nearest_part(np.array([[3.0, 4.8], [7.0, 3.2], [5.0, 4.0], [4.4, 4.0], [0.1, 4.0], [7.0, 4.0]]))
+    # between the two: the table's edge (x = 6) is 1.0 m away, the box's (x = 3.5) 1.5 m, then 0.9 m
+    assert names == ["box at (3.0, 4.0)", "table at (7.0, 4.0)", "table at (7.0, 4.0)", "box at (3.0, 4.0)",
+                     "outside the layout", "table at (7.0, 4.0)"]
+    assert parse_layout(BASE).nearest_part(np.array([[5.0, 4.0]])) == ["outside the layout"]

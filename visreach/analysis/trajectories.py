@@ -24,6 +24,7 @@ class Trajectory:
     frames: list = field(default_factory=list)  # (time, image) every k-th observation, when images
     renders: int = 0
     wall_s: float = 0.0
+    hit: str | None = None  # the named part of the obstacle set it ended on (SetSource.parts), if any
 
     @property
     def x0(self) -> dict[str, float]:
@@ -50,12 +51,13 @@ class Trajectory:
         if self.timed_out:
             return f"does not reach the goal within {self.times[-1]:.1f} s"
         if self.failed:
-            return f"fails at t={self.failure_time:.1f} s"
+            return f"fails at t={self.failure_time:.1f} s" + (f" ({self.hit})" if self.hit else "")
         return "stays safe" if long else "safe"
 
     def to_json(self, points: bool = False) -> dict:
         out = {"variant": self.variant, "x0": self.x0, "failed": bool(self.failed),
-               "failure_time_s": self.failure_time, "timed_out": self.timed_out, "end_state": self.end, "renders": self.renders,
+               "failure_time_s": self.failure_time, "timed_out": self.timed_out, "end_state": self.end, "hit": self.hit,
+               "renders": self.renders,
                "wall_s": round(self.wall_s, 3)}
         if points:
             out["times"] = self.times.tolist()
@@ -121,6 +123,11 @@ def simulate(variant, x0: np.ndarray, horizon: float | None = None, dt: float = 
     t0 = time.perf_counter()
     try:
         ro = cl.rollout(x0, horizon, dt, keep_observations=True, hold=True)
+        crashed = np.isfinite(ro.failure_time)
+        hits = [None] * x0.shape[0]
+        if crashed.any() and variant.spec.analysis.type == "brat":
+            for b, name in zip(np.flatnonzero(crashed), cl.sets.obstacle_part(ro.states[-1][crashed])):
+                hits[b] = name
     finally:
         if own:
             cl.close()
@@ -131,7 +138,7 @@ def simulate(variant, x0: np.ndarray, horizon: float | None = None, dt: float = 
     for b in range(x0.shape[0]):
         ft = float(ro.failure_time[b]) if np.isfinite(ro.failure_time[b]) else None
         traj = Trajectory(variant.name, names, ro.times, ro.states[:, b], ro.controls[:, b], bool(ro.failed[b]), ft,
-                          renders=renders // x0.shape[0], wall_s=wall / x0.shape[0])
+                          renders=renders // x0.shape[0], wall_s=wall / x0.shape[0], hit=hits[b])
         obs = ro.observations or []
         if obs and is_image(np.asarray(obs[0])[b]):
             last = min(len(obs) - 1, traj.index_end)

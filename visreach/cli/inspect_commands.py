@@ -130,7 +130,7 @@ def _outcome(traj) -> str:
         return "stays safe"
     if traj.failure_time is None:  # a brat rollout that never reached the goal
         return "fails (does not reach the goal)"
-    return f"fails at t={traj.failure_time:.1f} s"
+    return f"fails at t={traj.failure_time:.1f} s" + (f" ({traj.hit})" if traj.hit else "")
 
 
 def _write_trajectory(traj, v, out_dir: Path, as_json: bool, write) -> str:

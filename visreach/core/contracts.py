@@ -146,6 +146,11 @@ class SetSource(Plugin):
         """states [B, n] over `system.states` -> level [B]: <= 0 inside the set, > 0 outside."""
         raise NotImplementedError
 
+    def parts(self, states: np.ndarray) -> list[str] | None:
+        """Optional: the name of the part of the set nearest each state ("chair at (12.6, 10.2)"), so that
+        a report can say what a failing rollout hit; None where the set has no named parts."""
+        return None
+
 
 KINDS: dict[str, type[Plugin]] = {
     "dynamics": Dynamics,

@@ -57,6 +57,20 @@ class ProblemSets:
     def of(cls, variant) -> "ProblemSets":
         return cls(variant)
 
+    def obstacle_part(self, states: np.ndarray) -> list[str | None]:
+        """For states [B, n], the named part of an obstacle set source nearest each (SetSource.parts),
+        or None where no source names its parts: what a rollout that ended there hit."""
+        out: list[str | None] = [None] * len(states)
+        best = np.full(len(states), np.inf)
+        for source in self.sources:
+            names = source.parts(states)
+            if names is None:
+                continue
+            level = source.level(states)
+            for k in np.flatnonzero(level < best):
+                best[k], out[k] = level[k], names[k]
+        return out
+
     def close(self) -> None:
         for source in self.sources:
             source.close()

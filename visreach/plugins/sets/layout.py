@@ -48,6 +48,9 @@ class LayoutObstacles(SetSource):
     def level(self, states: np.ndarray) -> np.ndarray:
         return self.layout.signed_distance(states[:, self.columns]) - self.config.inflate
 
+    def parts(self, states: np.ndarray) -> list[str]:
+        return self.layout.nearest_part(states[:, self.columns])
+
 
 @hookimpl
 def register_set_sources(register):

@@ -111,7 +111,9 @@ def _mode_figures(ctx, book, fs, m, mj, tag, td, est, level, level_name) -> list
 def _outcome(t: dict) -> str:
     if t.get("timed_out"):
         return "does not reach the goal"
-    return f"fails at t={t['failure_time_s']:.1f} s" if t["failed"] else "safe"
+    if not t["failed"]:
+        return "safe"
+    return f"fails at t={t['failure_time_s']:.1f} s" + (f" ({t['hit']})" if t.get("hit") else "")
 
 
 def _html(j: dict, figs: dict, grid) -> str:

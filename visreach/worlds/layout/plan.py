@@ -93,6 +93,22 @@ class Layout:
             out[start:start + chunk] = d
         return out[inverse]
 
+    def nearest_part(self, xy: np.ndarray) -> list[str]:
+        """For points [B, 2], the footprint each lies nearest to, named by its kind and centre
+        ("cabinet at (12.6, 9.2)"), or "outside the layout" where the layout's edge is nearer."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        x0, y0, x1, y1 = self.bounds
+        edge = np.minimum.reduce([xy[:, 0] - x0, x1 - xy[:, 0], xy[:, 1] - y0, y1 - xy[:, 1]])
+        if not len(self._rects):
+            return ["outside the layout"] * len(xy)
+        d = rect_signed_distance(xy, self._rects)
+        nearest = d.argmin(axis=1)
+        out = []
+        for k, i in enumerate(nearest):
+            r = self.footprints[i]
+            out.append("outside the layout" if edge[k] < d[k, i] else f"{r.kind or 'obstacle'} at ({r.cx:.1f}, {r.cy:.1f})")
+        return out
+
     def conditions(self, inflate: float = 0.0, x: str = "x", y: str = "y") -> list[str]:
         """The obstacle set as spec conditions, one per footprint plus one for outside `bounds`: their
         union's level function (the minimum) is `signed_distance - inflate` wherever that is positive
