@@ -47,3 +47,15 @@ def test_every_indoor_finding_is_confirmed_by_rollout(tmp_path, layout, sensor):
             assert t["nominal"]["failed"] and not t["ideal"]["failed"]
     assert vision["findings"] == [m["id"] for m in vision["modes"] if m["status"] == "confirmed"]
     assert not set(vision["findings"]) & set(vision["unconfirmed"])
+    # what the camera loop hits from each mode: real rollouts, grouped by the layout's named parts
+    from visreach.worlds.layout import load_layout
+
+    names = {f"{r.kind} at ({r.cx:.1f}, {r.cy:.1f})" for r in load_layout(SPECS / "layouts" / "office.yaml").footprints}
+    for m in vision["modes"]:
+        cs = m["crash_sites"]
+        assert 0 < cs["samples"] <= 24 and cs["failed"] <= cs["samples"]
+        assert sum(h["rollouts"] for h in cs["hits"]) == cs["failed"] - cs["timed_out"]
+        assert all(h["part"] in names | {"outside the layout"} for h in cs["hits"])
+        for h in cs["hits"]:
+            idx = tuple(int(np.argmin(np.abs(ax.nodes - h["example_start"][ax.name]))) for ax in grid.axes)
+            assert tube["nominal"][idx] and not tube["ideal"][idx]  # the start is a cell of the vision-induced set

@@ -39,6 +39,7 @@ class FailureSet:
     regions_total: int = 0
     trajectories: dict[int, dict[str, Trajectory]] = field(default_factory=dict)  # mode id -> variant -> traj
     confirmations: dict = field(default_factory=dict)  # mode id -> confirm.Confirmation
+    crash_sites: dict = field(default_factory=dict)  # mode id -> what rollouts from it hit (crash_sites.py)
     images: dict | None = None  # image-based grouping: what report.json holds
     image_arrays: ImageArrays | None = None  # and what its figure is drawn from
     note: str = ""
@@ -68,6 +69,8 @@ class FailureSet:
             c = self.confirmations.get(m.id)
             j["status"] = self.status(m.id)
             j["confirmation"] = c.to_json() if c is not None else None
+            if m.id in self.crash_sites:
+                j["crash_sites"] = self.crash_sites[m.id]
             out["modes"].append(j)
         if self.images is not None:
             out["image_grouping"] = dict(self.images)

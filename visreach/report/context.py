@@ -14,6 +14,7 @@ from typing import Any, Callable, Mapping
 
 from ..analysis.agreement import Agreement, measure
 from ..analysis.confirm import confirm_modes
+from ..analysis.crash_sites import crash_sites
 from ..analysis.data import VariantData, reference_of
 from ..analysis.failures import FailureSet, Loops, failure_sets, find_modes, image_grouping
 from ..analysis.trajectories import topdown_axes
@@ -103,6 +104,8 @@ def build_context(loaded, datas: dict[str, VariantData], out: Path, log=print, s
             with reporter.task("report: trajectories and images", total=total, unit="steps") as advance:
                 _isolated(notes, log, "the rollouts from the failure modes", confirm_modes, with_modes, datas, loops,
                           log=log, advance=advance)
+                _isolated(notes, log, "the crash sites of the failure modes", crash_sites, with_modes, datas, loops,
+                          log=log)
                 for fs in with_modes:
                     log(f"report: grouping the images of {fs.key} ({fs.cells} cells)")
                     _isolated(notes, log, f"the image grouping of {fs.key}", image_grouping, fs, datas[fs.actual], loops)

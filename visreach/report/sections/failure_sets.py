@@ -146,6 +146,16 @@ def _html(j: dict, figs: dict, grid) -> str:
     parts.append(H.table(["mode", "cells", "of grid", "of set", "bounding box", "representative (most interior)",
                           "depth [cells]", "closed loop from the rollout start (the representative, or the cell "
                           "that confirmed)", "rollout check"], rows, (1, 2, 3, 6)))
+    for m in j["modes"]:
+        cs = m.get("crash_sites")
+        if not cs:
+            continue
+        parts.append(f"<p>What the {H.esc(j['in_tube_of'])} closed loop hits from M{m['id']}: {cs['samples']} rollouts "
+                     f"from seeded cells more than a cell inside the mode, {cs['failed']} fail ({cs['timed_out']} of them by not "
+                     "reaching the goal in time), grouped by the part of the obstacle set they end on.</p>")
+        parts.append(H.table(["part hit", "rollouts", "one start"],
+                             [[h["part"], h["rollouts"], H.state_text(h["example_start"], grid)] for h in cs["hits"]],
+                             (1,)))
     thin = [f"M{m['id']}" for m in j["modes"] if m["depth_cells"] <= 1.0]
     if thin:
         parts.append(f'<p class="note">{", ".join(thin)}: one cell thick at this grid\'s resolution, so the '
