@@ -35,6 +35,8 @@ class Layout:
         self.parts: tuple[Box, ...] = tuple(boxes)
         self.footprints: tuple[Rect, ...] = tuple(rects)
         self._rects = np.array([[r.cx, r.cy, r.hx, r.hy, r.yaw] for r in rects], dtype=np.float64).reshape(-1, 5)
+        x0, y0, x1, y1 = spec.bounds
+        self._bounds_rect = np.array([[(x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0]])
         self.materials = {**BUILTIN_MATERIALS, **BOOK_MATERIALS, **spec.materials}
         self._occupancy: dict = {}
 
@@ -82,12 +84,10 @@ class Layout:
             raise ValueError(f"signed_distance: points must be [B, 2], got shape {xy.shape}")
         uniq, inverse = np.unique(xy, axis=0, return_inverse=True)
         inverse = inverse.reshape(-1)
-        x0, y0, x1, y1 = self.bounds
-        bounds_rect = np.array([[(x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0]])
         out = np.empty(len(uniq))
         for start in range(0, len(uniq), chunk):
             p = uniq[start:start + chunk]
-            d = -rect_signed_distance(p, bounds_rect)[:, 0]
+            d = -rect_signed_distance(p, self._bounds_rect)[:, 0]
             if len(self._rects):
                 d = np.minimum(d, rect_signed_distance(p, self._rects).min(axis=1))
             out[start:start + chunk] = d
@@ -97,8 +97,7 @@ class Layout:
         """For points [B, 2], the footprint each lies nearest to, named by its kind and centre
         ("cabinet at (12.6, 9.2)"), or "outside the layout" where the layout's edge is nearer."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        x0, y0, x1, y1 = self.bounds
-        edge = np.minimum.reduce([xy[:, 0] - x0, x1 - xy[:, 0], xy[:, 1] - y0, y1 - xy[:, 1]])
+        edge = -rect_signed_distance(xy, self._bounds_rect)[:, 0]  # distance to the layout's edge, inside it
         if not len(self._rects):
             return ["outside the layout"] * len(xy)
         d = rect_signed_distance(xy, self._rects)
