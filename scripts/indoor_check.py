@@ -5,6 +5,7 @@
     python scripts/indoor_check.py doomed [--set K=V ...]        # the doomed set on the spec's grid
     python scripts/indoor_check.py tube RUN [--n 200]            # tube vs rollouts, both variants
     python scripts/indoor_check.py field RUN [--variant ideal]   # tube vs rollouts of the field it was solved on
+    python scripts/indoor_check.py resolve RUN --solver YAML ... # a run's stored field solved again, each tube checked
     python scripts/indoor_check.py hypotheses [--images DIR]     # the paper's three failure hypotheses
     python scripts/indoor_check.py summary RUN --doomed M.npy    # failures of each variant, vision's outside the doomed set
     python scripts/indoor_check.py rooms [--n 100]               # camera and expert reach, in train rooms and the held-out office
@@ -18,6 +19,7 @@ within one cell has the same verdict), and rolls each variant out from them for 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -136,6 +138,44 @@ def field(args):
               f"of them; the interpolated field reaches it from {(wrong & ~interp).sum()} of those (the solver's "
               f"error) and fails from {(wrong & interp).sum()} (the field's); field vs real {(interp == real).mean():.1%}, "
               f"field vs tube {(interp == says).mean():.1%} ({time.perf_counter() - t:.0f} s)")
+
+
+def resolve(args):
+    """The stored field of one variant solved again with each --solver ({type, config} as YAML), and
+    each tube checked against real rollouts from its own 200 seeded nodes, as `tube` does."""
+    import h5py
+    import yaml
+
+    from visreach.analysis.data import from_h5
+    from visreach.core.loader import load_spec
+    from visreach.core.problem import Problem
+    from visreach.core.simulate import ClosedLoop
+
+    loaded = load_spec(SPEC, args.set)
+    data = from_h5(Path(args.run), loaded)[args.variant]
+    with h5py.File(Path(args.run) / "results.h5") as fh:
+        f = fh[f"{args.variant}/field"][...]
+    free = data.obstacle > 0
+    loop = ClosedLoop(data.variant)
+    for text in args.solver:
+        choice = yaml.safe_load(text)
+        spec = load_spec(SPEC, args.set + [f"analysis.solver={text}"]).variants[args.variant]
+        solver = spec.solver.create(spec.system)
+        t = time.perf_counter()
+        sol = solver.solve(Problem(grid=data.grid, field=f, mode="brat", target=data.target, horizon=data.horizon,
+                                   obstacle=data.obstacle))
+        wall = time.perf_counter() - t
+        solver.close()
+        fail = sol.failing("brat")
+        checked = dataclasses.replace(data, tube=fail)
+        idx, x0, eligible = checked_nodes(checked, args.n, args.seed)
+        r = loop.rollout(x0, horizon=data.horizon, dt=0.1, hold=True)
+        says = fail[idx]
+        print(f"{choice}: solve {wall:.1f} s ({sol.steps} steps); tube {1 - fail[free].mean():.1%} of free states; "
+              f"{(says == r.failed).mean():.1%} agreement on {len(x0)} nodes ({len(eligible):,} eligible); in the tube "
+              f"{(~says).sum()}: {(~r.failed[~says]).sum()} reached the goal; outside {says.sum()}: {r.failed[says].sum()} "
+              "failed", flush=True)
+    loop.close()
 
 
 def tube(args):
@@ -392,7 +432,7 @@ def summary(args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
-    for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary", "rooms", "crashes"):
+    for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary", "rooms", "crashes", "resolve"):
         p = sub.add_parser(name)
         p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
         p.add_argument("--seed", type=int, default=0)
@@ -412,6 +452,12 @@ def main():
         if name == "tube":
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
             p.add_argument("--json")
+        if name == "resolve":
+            p.add_argument("run")
+            p.add_argument("--variant", default="ideal")
+            p.add_argument("--solver", action="append", required=True,
+                           help="solver as YAML, e.g. '{type: semi-lagrangian, config: {cells: 80}}'; repeatable")
+            p.add_argument("--n", type=int, default=200)
         if name == "crashes":
             p.add_argument("run")
             p.add_argument("--n", type=int, default=200)
@@ -428,7 +474,7 @@ def main():
             p.add_argument("--run", help="a verify run of the spec: also say what its tubes say at each start")
     args = ap.parse_args()
     {"reach": reach, "doomed": doomed, "tube": tube, "field": field, "hypotheses": hypotheses,
-     "summary": summary, "rooms": rooms, "crashes": crashes}[args.what](args)
+     "summary": summary, "rooms": rooms, "crashes": crashes, "resolve": resolve}[args.what](args)
 
 
 if __name__ == "__main__":
