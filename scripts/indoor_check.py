@@ -6,6 +6,7 @@
     python scripts/indoor_check.py tube RUN [--n 200]            # tube vs rollouts, both variants
     python scripts/indoor_check.py field RUN [--variant ideal]   # tube vs rollouts of the field it was solved on
     python scripts/indoor_check.py resolve RUN --solver YAML ... # a run's stored field solved again, each tube checked
+    python scripts/indoor_check.py compare RUN OTHER             # two runs on different x, y grids, verdicts compared
     python scripts/indoor_check.py hypotheses [--images DIR]     # the paper's three failure hypotheses
     python scripts/indoor_check.py summary RUN --doomed M.npy    # failures of each variant, vision's outside the doomed set
     python scripts/indoor_check.py rooms [--n 100]               # camera and expert reach, in train rooms and the held-out office
@@ -409,6 +410,33 @@ def crashes(args):
                   f"{' (' + ', '.join(f'{k}: {v}' for k, v in other.most_common(3)) + ')' if other else ''}, {timed_out} time out")
 
 
+def compare(args):
+    """Two runs of the spec on different x, y grids: their verdicts on the (x, y) nodes both grids
+    have (all theta, v, omega there; the other axes must match), and each run's vision-induced share."""
+    from visreach.analysis.data import from_h5
+
+    a, b = from_h5(Path(args.run)), from_h5(Path(args.other))
+    ga, gb = a["nominal"].grid, b["nominal"].grid
+
+    def shared(g, h):  # per axis, the node indices of g that are nodes of h too
+        out = []
+        for ax, bx in zip(g.axes, h.axes):
+            on = np.abs((ax.nodes - bx.lo) / bx.spacing - np.rint((ax.nodes - bx.lo) / bx.spacing)) < 1e-6
+            out.append(np.flatnonzero(on))
+        return np.ix_(*out)
+
+    ia, ib = shared(ga, gb), shared(gb, ga)
+    free = a["nominal"].obstacle[ia] > 0
+    for name in ("nominal", "ideal"):
+        sa, sb = a[name].tube[ia], b[name].tube[ib]
+        print(f"{name}: verdicts agree on {(sa == sb)[free].mean():.2%} of the free states at the "
+              f"{sa.shape[0]} x {sa.shape[1]} shared (x, y) nodes (all theta, v, omega)")
+    for run, d in ((args.run, a), (args.other, b)):
+        f = d["nominal"].obstacle > 0
+        v = d["nominal"].tube & ~d["ideal"].tube & f
+        print(f"{run}: vision-induced {v[f].mean():.2%} of the free states")
+
+
 def summary(args):
     from visreach.analysis.data import from_h5
 
@@ -423,16 +451,31 @@ def summary(args):
               f"{d.tube[..., iv, io][free[..., iv, io]].mean():.2%} of those at v = 0.3, omega = 0")
     vision = cam.tube & ~ideal.tube & free
     print(f"vision-induced (camera fails, expert succeeds): {vision.sum():,} states, {vision[free].mean():.2%} of the free states")
+    from visreach.plugins.policies.waypoint_nav.expert import Expert
+    from visreach.worlds.layout import load_layout
+
+    expert = Expert(load_layout(SPEC.parent / "layouts" / "office.yaml"), (11.0, 9.5))
+    X, Y = np.meshgrid(grid.coordinates[0], grid.coordinates[1], indexing="ij")
+    reach_xy = np.isfinite(expert.cost(np.column_stack([X.ravel(), Y.ravel()]))).reshape(X.shape)
+    connected = np.broadcast_to(reach_xy[(...,) + (None,) * (grid.ndim - 2)], grid.shape)
+    print(f"free states whose position connects to the goal (the expert's raster): {connected[free].mean():.1%}; "
+          f"the expert's tube fails on {ideal.tube[free & connected].mean():.1%} of them, the camera's on "
+          f"{cam.tube[free & connected].mean():.1%}")
     if doomed is not None:
         print(f"doomed (no control avoids the obstacles): {doomed[free].mean():.2%} of the free states; "
               f"vision-induced inside it {(vision & doomed).sum():,}, outside it {(vision & ~doomed).sum():,}; "
               f"expert failures outside it {(ideal.tube & free & ~doomed)[free].mean():.2%} of the free states")
+    for extra in args.also or ():
+        more = np.load(extra)
+        print(f"{extra}: {more[free].mean():.1%} of the free states, {more[free & connected].mean():.1%} of those "
+              f"connected to the goal, {more[free & ~connected].mean():.1%} of the others")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
-    for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary", "rooms", "crashes", "resolve"):
+    for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary", "rooms", "crashes", "resolve",
+                 "compare"):
         p = sub.add_parser(name)
         p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
         p.add_argument("--seed", type=int, default=0)
@@ -452,6 +495,9 @@ def main():
         if name == "tube":
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
             p.add_argument("--json")
+        if name == "compare":
+            p.add_argument("run")
+            p.add_argument("other", help="a run of the spec on another x, y grid")
         if name == "resolve":
             p.add_argument("run")
             p.add_argument("--variant", default="ideal")
@@ -468,13 +514,15 @@ def main():
         if name == "summary":
             p.add_argument("run")
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
+            p.add_argument("--also", action="append", help="more masks from `doomed --out`: their share of the free states")
         if name == "hypotheses":
             p.add_argument("--images", help="folder for the first and last camera images of each rollout")
             p.add_argument("--only", action="append", choices=sorted(HYPOTHESES), help="run only these")
             p.add_argument("--run", help="a verify run of the spec: also say what its tubes say at each start")
     args = ap.parse_args()
     {"reach": reach, "doomed": doomed, "tube": tube, "field": field, "hypotheses": hypotheses,
-     "summary": summary, "rooms": rooms, "crashes": crashes, "resolve": resolve}[args.what](args)
+     "summary": summary, "rooms": rooms, "crashes": crashes, "resolve": resolve,
+     "compare": compare}[args.what](args)
 
 
 if __name__ == "__main__":
