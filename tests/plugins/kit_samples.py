@@ -315,3 +315,12 @@ class NaNSet(HalfPlane):
 
     def level(self, states):
         return np.full(len(states), np.nan)
+
+
+class WrongPartsSet(HalfPlane):
+    """Names its parts, but one name short."""
+
+    name = "kit-wrong-parts-set"
+
+    def parts(self, states):
+        return ["the half plane"] * (len(states) - 1)

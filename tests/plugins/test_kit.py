@@ -190,3 +190,5 @@ def test_a_set_source_passes_and_broken_ones_fail():
     assert check_plugin(S.HalfPlane, {}, SYSTEM, STATES, spawn=False).kind == "set_sources"
     fails("shapes", check_set_source, S.WrongLengthSet, {}, SYSTEM, STATES, spawn=False)
     fails("finite", check_set_source, S.NaNSet, {}, SYSTEM, STATES, spawn=False)
+    err = fails("shapes", check_set_source, S.WrongPartsSet, {}, SYSTEM, STATES, spawn=False)
+    assert "parts() returned" in str(err)

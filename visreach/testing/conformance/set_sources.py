@@ -8,7 +8,7 @@ from visreach.core.contracts import SetSource, System
 
 from .inputs import sample_array
 from .report import Report
-from .runner import Kind, Run, as_array
+from .runner import ContractError, Kind, Run, as_array
 
 
 class SetSourceKind(Kind):
@@ -17,7 +17,14 @@ class SetSourceKind(Kind):
     floating = ("level",)
 
     def run(self, plugin, inputs):
-        return {"level": as_array(plugin.level(inputs["states"]), "level() returned")}
+        states = inputs["states"]
+        names = plugin.parts(states)  # optional: None, or one name per state
+        if names is not None and (not isinstance(names, (list, tuple)) or len(names) != len(states)
+                                  or not all(isinstance(x, str) for x in names)):
+            raise ContractError(f"parts() returned {type(names).__name__} "
+                                f"{list(names)[:3] if isinstance(names, (list, tuple)) else ''} for a batch of "
+                                f"{len(states)}; give a list of one str per state, or None")
+        return {"level": as_array(plugin.level(states), "level() returned")}
 
     def expected(self, cls, plugin, system, n):
         return {"level": (n,)}
