@@ -116,6 +116,7 @@ def test_named_preprocessors():
 
 
 def test_chunked_preprocessing_is_the_same():
-    imgs = np.random.default_rng(4).integers(0, 256, size=(7, 128, 256, 3), dtype=np.uint8)
-    torch.testing.assert_close(preprocess(imgs, chunk=2), preprocess(imgs))
+    imgs = np.random.default_rng(4).integers(0, 256, size=(19, 128, 256, 3), dtype=np.uint8)
+    whole = preprocess(imgs, chunk=256)
+    assert torch.equal(preprocess(imgs, chunk=2), whole) and torch.equal(preprocess(imgs), whole)  # bit for bit
     torch.testing.assert_close(preprocess(torch.from_numpy(imgs)), preprocess(imgs))

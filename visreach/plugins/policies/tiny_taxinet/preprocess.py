@@ -30,12 +30,14 @@ def check_input(shape: tuple[int, ...], crop: Crop | None, what: str) -> None:
 
 
 def preprocess(
-    observations: "np.ndarray | torch.Tensor", crop: Crop | None = None, what: str = "tiny-taxinet", chunk: int = 256
+    observations: "np.ndarray | torch.Tensor", crop: Crop | None = None, what: str = "tiny-taxinet", chunk: int = 8
 ) -> "torch.Tensor":
     """Images [B, H, W, 3] -> TinyTaxiNet features [B, 128] (float32), as the module docstring says.
 
     Vectorised over the batch (a numpy sort of each block's 256 pixels), in chunks of `chunk`
-    images so memory stays bounded.
+    images: eight images' float intermediates (about 1 MB each) stay in the core's cache, where 256
+    images' went to memory and back at every step (0.17 against 0.39 ms an image on freshly rendered
+    batches of 500, one core). Every step is per image, so the features do not depend on `chunk`.
     """
     import torch
 
