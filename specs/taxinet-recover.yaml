@@ -41,20 +41,21 @@ policy:
       type: tiny-taxinet
       config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
     classifier: models/taxinet_monitor_heldout.pt
-    threshold: 0.995
+    threshold: 0.999
     fallback: {law: {phi: "clip(-2 * he, -30, 30)", a: "2 * (5 - v)"}}
 
 failure: abs(px) >= 10
 
 analysis:
   type: brt
-  # Longer horizons are not yet solvable here: with the recovering law's strong turn at the heading
-  # range's edges the level-set solver's extrapolated boundary pulls values up (at 20 s the tube
-  # shrinks when carried on, at 40 s the value overflows). The long-horizon evidence is rollouts
-  # (docs/mitigation.md); `--set analysis.horizon=16` solves and its check says what it is worth.
-  horizon: 8.0
+  # A fallback that only delays a failure shrinks a short horizon's tube without saving anyone, so the
+  # variants are compared at 40 s, where the tubes have stopped growing (each run's horizon check says
+  # so). The semi-Lagrangian solver carries the value along the loop's paths; the level-set solver's
+  # extrapolated boundary blew up at the heading range's edges under the recovering law's strong turn.
+  horizon: 40.0
   sample_points: {px: 41, py: 101, theta: 41}
-  solver: {type: levelset, config: {accuracy: low}}
+  sampling: {mode: adaptive, start: {px: 11, py: 26, theta: 11}, band: 0}  # as specs/taxinet.yaml
+  solver: {type: semi-lagrangian, config: {cells: 8, converge: 0.001}}
 
 report:
   slices:
@@ -71,7 +72,7 @@ variants:
           type: tiny-taxinet
           config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
         classifier: models/taxinet_monitor_heldout.pt
-        threshold: 0.995
+        threshold: 0.999
         fallback: {law: {phi: "-0.74 * cte - 0.44 * he", a: -3.0}}
   slow:
     policy:
@@ -81,7 +82,7 @@ variants:
           type: tiny-taxinet
           config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
         classifier: models/taxinet_monitor_heldout.pt
-        threshold: 0.995
+        threshold: 0.999
         fallback: {law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (1 - v)"}}
   unmonitored:
     policy:
