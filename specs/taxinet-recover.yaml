@@ -55,7 +55,7 @@ analysis:
   horizon: 40.0
   sample_points: {px: 41, py: 101, theta: 41}
   sampling: {mode: adaptive, start: {px: 11, py: 26, theta: 11}, band: 0}  # as specs/taxinet.yaml
-  solver: {type: semi-lagrangian, config: {cells: 8, converge: 0.001}}
+  solver: {type: semi-lagrangian, config: {cells: 16, substep: 1.0, converge: 0.001}}
 
 report:
   slices:
