@@ -90,3 +90,12 @@ def test_the_conformance_kit_checks_the_scene_parts_contract():
     with pytest.raises(ConformanceError) as err:
         check_sensor(S.OffByOne, {}, system, states, spawn=False, descriptions=False)
     assert err.value.check == "scene parts" and "index into names" in str(err.value)
+
+
+def test_the_verdict_when_no_part_saves_the_loop_reads_well_for_one_part_and_for_several():
+    from visreach.analysis.parts import none_tried
+
+    assert none_tried(["grass"]) == ("the one part tried, the grass, does not explain it: with it removed from the "
+                                     "scene the rollout still fails")
+    assert none_tried(["grass", "edge lights"]) == ("none of the 2 parts tried explains it: with each removed from "
+                                                    "the scene (grass, edge lights), the rollout still fails")

@@ -109,6 +109,18 @@ def test_the_point_of_no_return_is_where_the_state_stays_in_the_tube():
     assert no_return_step(np.array([False, False])) == 2
 
 
+def test_the_frames_window_says_what_could_no_longer_save_the_loop():
+    """Against the reference (the true state) and against another camera variant (a difference mode)."""
+    from visreach.analysis.no_return import Window
+
+    times = np.arange(10) * 0.1
+    assert Window(0, 4, 4, "ideal").text(times).endswith(
+        "before the point of no return at t = 0.4 s (from there the state stays in the ideal tube: the true state "
+        "would no longer save it)")
+    assert Window(0, 4, 4, "night", "the night loop").text(times).endswith(
+        "(from there the state stays in the night tube: the night loop would no longer save it)")
+
+
 def test_explain_reuses_what_verify_stored(two_run, capsys):
     spec, run = two_run
     before = {j["tag"]: j["key"] for j in stored(run)}

@@ -17,9 +17,12 @@ import numpy as np
 class ReferenceTube:
     """Whether states lie in a variant's tube, by its value function interpolated at them."""
 
-    def __init__(self, data):
+    def __init__(self, data, saver: str = "the true state"):
         self.grid, self.value, self.brat = data.grid, np.asarray(data.value), data.mode == "brat"
         self.name = data.name
+        # what could no longer save the loop once inside: the true state for the reference variant; for
+        # a difference mode's reference (another camera variant), that variant's own loop
+        self.saver = saver
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         """states [T, n] in the grid's order -> [T] bool, inside the tube."""
@@ -35,6 +38,7 @@ class Window:
     stop: int  # one past the last candidate step
     no_return: int | None  # the point of no return's step; None where it was not computed
     reference: str | None  # the variant whose tube decides it
+    saver: str = "the true state"  # what could no longer save the loop from there (ReferenceTube.saver)
 
     def steps(self) -> range:
         return range(self.first, self.stop)
@@ -53,7 +57,7 @@ class Window:
         if self.no_return == 0:
             return span + f" (the start is already in the {self.reference} tube: no point of no return before it)"
         return (span + f", before the point of no return at t = {j['no_return_s']:.1f} s (from there the state "
-                f"stays in the {self.reference} tube: the true state would no longer save it)")
+                f"stays in the {self.reference} tube: {self.saver} would no longer save it)")
 
 
 def no_return_step(inside: np.ndarray) -> int:
@@ -71,7 +75,8 @@ def window(states: np.ndarray, tube: ReferenceTube | None, frames: int, span: in
     if tube is None:
         return Window(0, t, None, None)
     stop = no_return_step(tube(states))
+    saver = getattr(tube, "saver", "the true state")
     if stop == 0:
-        return Window(0, min(t, max(frames, 1)), 0, tube.name)
+        return Window(0, min(t, max(frames, 1)), 0, tube.name, saver)
     first = 0 if span is None else max(0, stop - max(span, frames, 1))
-    return Window(first, stop, min(stop, t - 1), tube.name)
+    return Window(first, stop, min(stop, t - 1), tube.name, saver)

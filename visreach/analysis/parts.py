@@ -36,8 +36,16 @@ FRAGILE = ("removing the {part} turns the failure into a success, but so does re
            "part, {ratio:.2g}x its area): no single part explains it")
 NONE_TRIED = ("none of the {n} tried explains it: with each removed from the scene ({parts}), the rollout "
               "still fails")
+ONE_TRIED = "the one part tried, the {part}, does not explain it: with it removed from the scene the rollout still fails"
 NO_CANDIDATE = ("no scene part explains it: removing any one of the {n} in view does not cut the policy's "
                 "error at the chosen frames")
+
+
+def none_tried(parts: list[str]) -> str:
+    """The verdict when no part tried saves the loop ("none of the 1 part" reads badly)."""
+    if len(parts) == 1:
+        return ONE_TRIED.format(part=parts[0])
+    return NONE_TRIED.format(n=_count(len(parts), "part"), parts=", ".join(parts))
 
 
 def _count(k: int, what: str) -> str:
@@ -149,8 +157,7 @@ def counterfactuals(rows: list[dict], removable, base_error: float, run, options
             return out
     if out["budget"] and out["verdict"] is None:
         return out
-    out["verdict"] = NONE_TRIED.format(n=_count(len(out["tried"]), "part"),
-                                       parts=", ".join(t["part"] for t in out["tried"]))
+    out["verdict"] = none_tried([t["part"] for t in out["tried"]])
     return out
 
 
