@@ -86,3 +86,39 @@ def test_verify_explains_the_taxinet_modes_within_its_budget(tmp_path):
         assert all(f["time_s"] < j["frames_window"]["no_return_s"] for f in j["frames"])
     html = (run / "report.html").read_text()
     assert "Why each mode fails" in html and "Not explained yet" not in html
+
+
+@pytest.mark.slow
+def test_a_taxinet_difference_mode_carries_a_coverage_verdict_in_report_json(tmp_path):
+    """Morning and night with the real renderer and network on a small grid, the ideal variant left out
+    (so verify has no vision-induced mode to spend its budget on, only the modes where one of the two
+    fails and the other does not): each such mode verify explains carries a training-coverage verdict
+    from TinyTaxiNet's recipe poses under its own time of day and its penultimate features, with the
+    point of no return read from the other variant's tube."""
+    from visreach.api import verify as verify_with_report
+
+    loaded = load_spec(SPECS / "taxinet.yaml", SMALL + ["report.hypotheses=[]", "report.agreement.states=0",
+                                                        "report.explain.budget.renders=8000",
+                                                        "report.explain.budget.seconds=300"])
+    loaded.variants.pop("ideal")
+    run = tmp_path / "run"
+    verify_with_report(loaded, run, workers=1, log=lambda m: None)
+    report = json.loads((run / "report.json").read_text())
+    assert report["explain_run"]["renders"] <= 8000
+    rows = [r for r in report["explanations"] if r["set"].startswith("diff:") and r["status"] == "explained"]
+    assert rows, report["explain_run"]
+    forms = ("outside the training data", "inside the training data", "no farther from the training data")
+    for r in rows:
+        (cov,) = [k for k in r["kinds"] if k["kind"] == "training coverage"]
+        assert cov["verdict"] and cov["verdict"].startswith(forms), cov
+    for p in sorted((run / "explain").glob("diff_*.json")):
+        j = json.loads(p.read_text())
+        if j["status"] != "explained":
+            continue
+        c = j["coverage"]
+        assert "reproduced from the recipe and seed 0 in tiny_taxinet.json" in c["source"]
+        own = {"nominal": 9.0, "night": 21.0}[j["variant"]]
+        assert c["compared_with"] == f"the training poses under this variant's condition (time_of_day {own})"
+        assert c["training_poses"] == 4000 and c["features"]["dims"] == 8
+        assert c["point_of_no_return"]["by"] == f"the {j['reference']} tube"
+        assert c["failing"]["time_s"] <= c["point_of_no_return"]["time_s"]

@@ -56,6 +56,15 @@ def one_condition(a, b) -> tuple[str, object, object] | None:
     return key, json.loads(sa[key]) if key in sa else None, json.loads(sb[key]) if key in sb else None
 
 
+def one_apart(fs, datas: dict) -> bool:
+    """Whether a failure set is a difference set between two variants one sensor setting apart (the
+    night-only set of morning and night): the sets whose modes a blend sweep can explain."""
+    if fs.kind != "difference":
+        return False
+    a, b = datas[fs.actual].variant, datas[fs.reference].variant
+    return a is not None and b is not None and one_condition(a, b) is not None
+
+
 class WholeBlend:
     """modify(observations, states) for CountingSensor: every image blended with `other`'s image of
     the same states at `weight` (a perturb.Blend over the whole image)."""

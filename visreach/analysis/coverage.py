@@ -13,7 +13,10 @@ periodic axis wraps. A loop's distance is the largest, over its frames, of the d
 frame's pose to the nearest training pose: how far from the training data the loop strays. The
 failing loop's frames are those up to its point of no return, the last frame from which the reference
 loop (the ideal controller) still succeeds: the frames after it are lost anyway, and every failure
-ends far from any training pose. The verdict says "outside the training data" only when the gap is
+ends far from any training pose. For a difference mode (fails with one camera variant, not with another:
+morning and night) the reference is the other variant, and the point of no return is read from its
+tube: the last frame before the state enters it for good, after which the other condition's images
+would not save the loop either. The verdict says "outside the training data" only when the gap is
 clear: the failing loop at least `ratio` times as far as the farthest safe neighbour and farther by
 at least `margin` (in box widths); otherwise "inside the training data" where the failing loop comes
 within `margin` of a training pose, else "no farther from the training data than its safe neighbours"
@@ -27,6 +30,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .no_return import no_return_step
 
 OUTSIDE = "outside the training data: nearest training pose {fail} away (safe neighbours {safe})"
 OUTSIDE_FEATURES = ("outside the training data in the network's features: {fail:.2g} from the nearest training "
@@ -137,10 +142,15 @@ def _even(n: int, k: int) -> np.ndarray:
 
 
 def explain_coverage(loop, ref_loop, budget, x0: np.ndarray, horizon: float, dt: float, neighbours: list[dict],
-                     grid, options: CoverageOptions = CoverageOptions(), log=print, label: str = "") -> dict | None:
+                     grid, options: CoverageOptions = CoverageOptions(), log=print, label: str = "",
+                     no_return=None) -> dict | None:
     """The training-coverage explanation of the failure of `loop` from x0 [1, n] against `ref_loop`
     (the reference, to find the point of no return), or None when the policy declares no training
-    data. `budget.allows(renders)` bounds each rollout and render; what it skipped is in "notes"."""
+    data. `no_return` (a no_return.ReferenceTube), where given, finds the point of no return instead,
+    from the reference's tube: a difference mode's reference is another camera variant, whose rollouts
+    from every frame would cost a render per step, where its tube costs none (and is what the
+    explanation's frames were chosen by). `budget.allows(renders)` bounds each rollout and render;
+    what it skipped is in "notes"."""
     training = loop.policy.training_data()
     if training is None:
         return None
@@ -174,10 +184,17 @@ def explain_coverage(loop, ref_loop, budget, x0: np.ndarray, horizon: float, dt:
         out["notes"].append("the rollout from the start does not fail: nothing to compare")
         return out
     xs = _outcome_states(ro, 0)
-    back = ref_loop.rollout(xs, horizon, dt, hold=True, live_only=True)
-    saved = np.flatnonzero(~back.failed)
-    last = int(saved[-1]) if len(saved) else 0
-    out["point_of_no_return"] = {"frame": last, "time_s": float(ro.times[last]), "frames_before_failure": len(xs)}
+    if no_return is not None:
+        # the last frame before the state enters the reference's tube for good
+        last = max(no_return_step(no_return(xs)) - 1, 0)
+        by = f"the {no_return.name} tube"
+    else:
+        back = ref_loop.rollout(xs, horizon, dt, hold=True, live_only=True)
+        saved = np.flatnonzero(~back.failed)
+        last = int(saved[-1]) if len(saved) else 0
+        by = f"rollouts of the {ref_loop.variant.name} loop"
+    out["point_of_no_return"] = {"frame": last, "time_s": float(ro.times[last]), "frames_before_failure": len(xs),
+                                 "by": by}
     failing = xs[:last + 1]
 
     # the nearest succeeding neighbours

@@ -34,6 +34,8 @@ from .perturb import Rect
 from .trajectories import DEFAULT_DT, is_image, open_loop
 
 EXPLAIN_VERSION = 4  # 2: scene parts; 3: frames before the point of no return; 4: coverage and conditions
+# a difference mode's own version (vision modes' stored explanations stay valid): 1: training coverage too
+DIFFERENCE_VERSION = 1
 CAUSED = "caused by region {r}: masking it turns the failure into a success"
 NO_REGION = "no single region explains it"
 
@@ -129,7 +131,8 @@ BUDGET_KEYS = ("max_renders", "max_seconds")
 def cache_key(fs, mode, actual, reference, options: Options, starts) -> str:
     """What decides the explanation, its budget aside (stored() weighs the budget)."""
     said = {k: v for k, v in options.to_json().items() if k not in BUDGET_KEYS}
-    blob = json.dumps({"v": [__version__, EXPLAIN_VERSION], "set": fs.key, "rep": mode.representative,
+    v = [__version__, EXPLAIN_VERSION] + ([DIFFERENCE_VERSION] if fs.kind == "difference" else [])
+    blob = json.dumps({"v": v, "set": fs.key, "rep": mode.representative,
                        "starts": starts,
                        "actual": _identity(actual), "reference": _identity(reference), "options": said},
                       sort_keys=True, default=str)
@@ -189,7 +192,9 @@ def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options
         args = (estimate_map(datas[actual.name]), options, log, loops, label, fill_variant)
         near = lambda s: neighbour_starts(datas[actual.name].tube, datas[actual.name].grid, s, 8)  # noqa: E731
         # the reference's tube on its own grid, at the rollout's states (the same states, in the same order)
-        tube = ReferenceTube(datas[reference.name]) if datas[reference.name].grid.names == actual.grid.names else None
+        saver = f"the {reference.name} loop" if fs.kind == "difference" else "the true state"
+        tube = (ReferenceTube(datas[reference.name], saver) if datas[reference.name].grid.names == actual.grid.names
+                else None)
         out = explain_state(actual, reference, starts[0], *args, neighbours=near(starts[0]), no_return=tube)
         tried = 1
         steps = step_count(actual.spec.analysis.horizon, options.dt, "analysis.horizon")

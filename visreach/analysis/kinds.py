@@ -14,6 +14,7 @@ import numpy as np
 
 from .conditions import condition_partner, explain_conditions, one_condition
 from .coverage import explain_coverage
+from .no_return import ReferenceTube
 from .trajectories import open_loop
 
 NONE = "none of the {n} kinds tried names a cause ({kinds})"
@@ -23,7 +24,7 @@ def add_kinds(out: dict, fs, datas: dict, loops: dict, options, log=print, label
               neighbours: list[dict] = ()) -> None:
     """Run coverage and conditions for a confirmed explanation `out` (explain_state's) and record
     out["coverage"], out["conditions"], out["kinds"] (each kind tried, its verdict, whether it names
-    a cause) and out["chosen"]; the renders and seconds they cost are added to out's."""
+    a cause), out["chosen"] and out["chosen_kind"] (the verdict chosen and its kind); the renders and seconds they cost are added to out's."""
     from .explanation import Budget  # the explanation's own budget type (explanation imports this module)
 
     actual, reference = datas[fs.actual].variant, datas[fs.reference].variant
@@ -55,15 +56,21 @@ def add_kinds(out: dict, fs, datas: dict, loops: dict, options, log=print, label
         other, cond = partners[0]
         out["conditions"] = explain_conditions(loop_a, count_a, loops[other][0], other, cond, budget, x0, horizon, dt,
                                                log=log, label=label)
-    if fs.kind == "vision":  # the reference is the ideal loop: it gives the point of no return
-        # the succeeding neighbours the visibility found, where it ran: known to succeed, fewer rollouts
-        known = ((out.get("parts") or {}).get("visibility") or {}).get("neighbours")
+    # the succeeding neighbours the visibility found, where it ran: known to succeed, fewer rollouts
+    known = ((out.get("parts") or {}).get("visibility") or {}).get("neighbours")
+    if fs.kind == "vision":  # the reference is the ideal loop: its rollouts give the point of no return
         out["coverage"] = explain_coverage(loop_a, loop_r, budget, x0, horizon, dt, list(known or neighbours),
                                            fs.grid, log=log, label=label)
+    elif fs.kind == "difference" and datas[reference.name].grid.names == fs.grid.names:
+        # the reference is another camera variant: its tube gives the point of no return, as it gave the frames
+        tube = ReferenceTube(datas[reference.name], f"the {reference.name} loop")
+        out["coverage"] = explain_coverage(loop_a, loop_r, budget, x0, horizon, dt, list(known or neighbours),
+                                           fs.grid, log=log, label=label, no_return=tube)
     out["renders"] = budget.spent()
     out["seconds"] = round(seconds0 + budget.elapsed(), 2)
     out["kinds"] = kinds_of(out, fs.kind)
     out["chosen"] = choose(out["kinds"], fs.kind)
+    out["chosen_kind"] = chosen_kind(out["kinds"], fs.kind)
 
 
 def kinds_of(out: dict, set_kind: str) -> list[dict]:
@@ -91,10 +98,18 @@ ORDER = {"vision": ("scene parts", "occlusion", "conditions", "training coverage
          "difference": ("conditions", "scene parts", "occlusion", "training coverage", "visibility")}
 
 
-def choose(kinds: list[dict], set_kind: str) -> str:
+def chosen_kind(kinds: list[dict], set_kind: str) -> str | None:
+    """The kind whose verdict is chosen: the first in ORDER that names a cause; None where none does."""
     by = {k["kind"]: k for k in kinds}
     for name in ORDER.get(set_kind, ORDER["vision"]):
         k = by.get(name)
         if k is not None and k["names_cause"] and k["verdict"]:
-            return k["verdict"]
+            return name
+    return None
+
+
+def choose(kinds: list[dict], set_kind: str) -> str:
+    name = chosen_kind(kinds, set_kind)
+    if name is not None:
+        return next(k["verdict"] for k in kinds if k["kind"] == name)
     return NONE.format(n=len(kinds), kinds=", ".join(k["kind"] for k in kinds))

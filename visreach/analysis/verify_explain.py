@@ -4,6 +4,12 @@ budget of renders and seconds for the run. The modes go in turn, every variant's
 every M2...; each gets an equal share of what is left when its turn comes, so what an early mode does
 not spend goes to the later ones; a mode whose share is spent before it starts is listed as skipped.
 
+Then, with what the vision-induced modes left, the confirmed modes of the sets where two variants one
+sensor setting apart differ (morning and night: the states that fail in one and not the other), each
+explained whole against the other variant (conditions first, then the rest: training coverage
+included). They come second because they are not failures of vision against the truth: a budget too
+small for all leaves them out, not a finding.
+
 The explanations are stored in RUN/explain/ as `visreach explain` stores them, and the splits in
 RUN/explain/mechanisms.json: `explain` reuses both (and goes deeper where the budget cut one short).
 """
@@ -16,6 +22,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from .conditions import one_apart
 from .confirm import TRIES, candidates
 from .explanation import Options, cache_key, explain_mode
 from .mechanisms import Split, split_mode
@@ -74,42 +81,52 @@ def explain_findings(sets, datas: dict, loops, budget, folder: Path, log=print, 
     folder = Path(folder)
     renders = budget.renders if budget.renders is not None else math.inf
     seconds = budget.seconds if budget.seconds is not None else math.inf
-    todo = [(fs, m) for fs in sets if fs.kind == "vision" for m in fs.modes if fs.status(m.id) == "confirmed"
-            and all(datas[v].variant is not None for v in (fs.actual, fs.reference))]
+
+    def explainable(fs, kind: str) -> list[tuple]:
+        return [(fs, m) for m in fs.modes if fs.kind == kind and fs.status(m.id) == "confirmed"
+                and all(datas[v].variant is not None for v in (fs.actual, fs.reference))]
+
+    order = {fs.key: i for i, fs in enumerate(sets)}
+    vision = [t for fs in sets for t in explainable(fs, "vision")]
     # the largest mode of every variant first, then the second largest...: a budget that runs out
     # leaves each variant's smaller modes unexplained, not a whole variant
-    order = {fs.key: i for i, fs in enumerate(sets)}
-    todo.sort(key=lambda t: (t[1].id, order[t[0].key]))
+    vision.sort(key=lambda t: (t[1].id, order[t[0].key]))
+    differences = [t for fs in sets if one_apart(fs, datas) for t in explainable(fs, "difference")]
+    differences.sort(key=lambda t: (t[1].id, order[t[0].key]))
     t0, r0 = time.perf_counter(), loops.image_renders()
     out = {"budget": {"renders": budget.renders, "seconds": budget.seconds}, "modes": [], "skipped": []}
 
     def left() -> tuple[float, float]:
         return renders - (loops.image_renders() - r0), seconds - (time.perf_counter() - t0)
 
-    for i, (fs, m) in enumerate(todo):
+    # each tier shares what is left among its own modes: the vision-induced ones first, then the differences
+    todo = [(fs, m, i, len(tier)) for tier in (vision, differences) for i, (fs, m) in enumerate(tier)]
+    for fs, m, i, n in todo:
         r_left, s_left = left()
-        share_r, share_s = r_left / (len(todo) - i), s_left / (len(todo) - i)
-        label = f"{fs.actual} M{m.id}"
+        share_r, share_s = r_left / (n - i), s_left / (n - i)
+        label = f"{fs.actual} M{m.id}" + (f" (against {fs.reference})" if fs.kind == "difference" else "")
         if share_r < 1 or share_s <= 0:
             out["skipped"].append({"set": fs.key, "mode": m.id, "why": "the run's explanation budget was spent"})
             log(f"explain: {label}: skipped, the run's explanation budget is spent")
             continue
-        key = split_key(fs, m, datas, seed)
-        split = stored_split(folder, fs, m)
-        if split is None or split.key != key:
-            for v in (fs.actual, fs.reference):
-                loops.get(v)
-            # the split may take up to half the mode's share: the explanations need the rest
-            split = split_mode(fs, m, datas, loops, share_r / 2, seed=seed, log=log)
-            split = replace(split, key=key)
-            _save_split(folder, fs, split)
-        fs.mechanisms[m.id] = split
+        split = None
+        if fs.kind == "vision":  # a difference mode is explained whole
+            key = split_key(fs, m, datas, seed)
+            split = stored_split(folder, fs, m)
+            if split is None or split.key != key:
+                for v in (fs.actual, fs.reference):
+                    loops.get(v)
+                # the split may take up to half the mode's share: the explanations need the rest
+                split = split_mode(fs, m, datas, loops, share_r / 2, seed=seed, log=log)
+                split = replace(split, key=key)
+                _save_split(folder, fs, split)
+            fs.mechanisms[m.id] = split
         work = units(fs, m, split, seed)
         for j, (unit, starts) in enumerate(work):
             r_left, s_left = left()
             # this mode's share of what is left, split among its sub-modes
-            mine_r = r_left / (len(todo) - i) / (len(work) - j)
-            mine_s = s_left / (len(todo) - i) / (len(work) - j)
+            mine_r = r_left / (n - i) / (len(work) - j)
+            mine_s = s_left / (n - i) / (len(work) - j)
             name = f"{label}{unit.extra.get('submode', '')}"
             steps = math.ceil(datas[fs.actual].variant.spec.analysis.horizon / DEFAULT_DT - 1e-9)
             if mine_r < 2 * steps or mine_s <= 0:  # not even the failing and the reference rollout
@@ -134,7 +151,8 @@ def explain_findings(sets, datas: dict, loops, budget, folder: Path, log=print, 
     # renders are counted before each step is started; seconds are checked then too, so a step begun
     # in time (a rollout, the maps) may end after the budget's last second
     out["within_budget"] = out["renders"] <= renders and out["seconds"] <= seconds
-    log(f"explain: {len(out['modes'])} explanation(s) of {len(todo)} confirmed mode(s) in {out['seconds']:.1f} s, "
+    log(f"explain: {len(out['modes'])} explanation(s) of {len(todo)} confirmed mode(s) ({len(differences)} where "
+        f"two variants differ) in {out['seconds']:.1f} s, "
         f"{out['renders']} renders (budget {budget.renders or '-'} renders, {budget.seconds or '-'} s)")
     return out
 

@@ -83,14 +83,10 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
         _hypotheses(loaded, datas, run_dir, log, rebuild)
         return
     sets, notes = failure_sets(datas, reference_of(loaded))
-    from ..analysis.conditions import one_condition
+    from ..analysis.conditions import one_apart
 
     # vision-induced sets, and the sets where two variants that differ by one condition differ (night-only)
-    def one_apart(fs) -> bool:
-        a, b = datas[fs.actual].variant, datas[fs.reference].variant
-        return a is not None and b is not None and one_condition(a, b) is not None
-
-    sets = [fs for fs in sets if (fs.kind == "vision" or (fs.kind == "difference" and one_apart(fs)))
+    sets = [fs for fs in sets if (fs.kind == "vision" or one_apart(fs, datas))
             and (variant is None or fs.actual == variant)]
     if not sets:
         raise UserError(" ".join(notes) or f"{run_dir}: no vision-induced failures of {variant or 'any variant'} "

@@ -167,7 +167,7 @@ def explanation_section(run: Path, report: dict, spec_file: str | None = None,
         if fs.get("kind") != "vision":
             # a set where two variants differ (night-only) shows where `explain` explained it (conditions)
             for m in fs.get("modes", []) if fs.get("kind") == "difference" else []:
-                j = found.get((fs["key"], int(m["id"])))
+                j = found.get((fs["key"], int(m["id"]), ""))  # explained whole: no sub-mode letter
                 if j is not None and j.get("representative") == m.get("representative"):
                     rows.append(_row(j))
                     parts.append(_mode_html(j, folder))
@@ -225,7 +225,7 @@ def explanation_section(run: Path, report: dict, spec_file: str | None = None,
 def _row(j: dict) -> dict:
     return {k: j.get(k) for k in ("set", "mode", "submode", "status", "verdict", "caused", "region", "renders",
                                   "seconds", "evidence", "verdicts", "parts_caused", "frames_window", "cut_short",
-                                  "chosen", "kinds")}
+                                  "chosen", "chosen_kind", "kinds")}
 
 
 def _drawn(j: dict, folder: Path) -> dict:
