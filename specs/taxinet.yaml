@@ -95,9 +95,11 @@ report:
           recolour: {centreline: [0.9, 0.9, 0.88]}
       samples: 12
   # verify splits each confirmed vision-induced mode by mechanism and explains each part (scene parts,
-  # visibility, occlusion) within this budget, shared by the modes; `visreach explain` goes deeper
+  # visibility, occlusion) within this budget, shared by the modes, then the morning-only and night-only
+  # modes with what is left; `visreach explain` goes deeper. The vision-induced modes took 17,476 renders
+  # cold, the two difference modes 5,295 more (docs/taxinet.md)
   explain:
-    budget: {renders: 20000, seconds: 150}
+    budget: {renders: 26000, seconds: 150}
 
 variants:
   ideal:
