@@ -68,3 +68,13 @@ def test_a_difference_mode_carries_a_coverage_verdict_in_report_json(wide_run):
         assert j["chosen_kind"] == "conditions"
     html = (run / "report.html").read_text()
     assert "nominal M1 (fails where wide does not): " in html
+    # the heading says which kind the chosen verdict is and what backs it
+    assert "(conditions: proved by rollouts with the other variant&#x27;s image blended in)" in html
+
+
+def test_the_chosen_verdicts_note_says_whether_a_rollout_proves_it():
+    from visreach.report.attribution import chosen_note
+
+    assert chosen_note("scene parts") == " (scene parts: proved by rollouts with parts removed from the scene)"
+    assert chosen_note("visibility") == " (visibility: a comparison with the safe neighbours, no counterfactual rollout)"
+    assert chosen_note(None) == ""

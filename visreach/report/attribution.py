@@ -316,14 +316,37 @@ def _fate(r: dict) -> str:
     return f"fails at t = {t:.1f} s" if t is not None else "fails"
 
 
+# what backs a chosen verdict of each kind: a counterfactual rollout, or only a comparison
+BACKED_BY = {"scene parts": "proved by rollouts with parts removed from the scene",
+             "occlusion": "proved by rollouts with the region masked",
+             "conditions": "proved by rollouts with the other variant's image blended in",
+             "training coverage": "a comparison with the safe neighbours, no counterfactual rollout",
+             "visibility": "a comparison with the safe neighbours, no counterfactual rollout"}
+
+
+def chosen_note(kind: str | None) -> str:
+    """Which kind the chosen verdict is, and what backs it, for the mode's heading."""
+    if kind is None:
+        return ""
+    backed = BACKED_BY.get(kind)
+    return f" ({kind}{': ' + backed if backed else ''})"
+
+
 def _mode_html(j: dict, folder: Path) -> str:
     verdicts = j.get("verdicts") or []
     verdict = j.get("chosen") or (verdicts[0] if verdicts else j.get("verdict"))
     cls = "bad" if j.get("caused") or j.get("parts_caused") or any(k["names_cause"] for k in j.get("kinds") or []) \
         else "ok"
     against = f" (fails where {j['reference']} does not)" if str(j.get("set", "")).startswith("diff:") else ""
+    note = ""
+    if j.get("chosen"):
+        from ..analysis.kinds import chosen_kind
+
+        # explanations stored before chosen_kind was recorded: the same rule from their kinds
+        kind = j.get("chosen_kind") or chosen_kind(j.get("kinds") or [], "difference" if against else "vision")
+        note = f"<small>{H.esc(chosen_note(kind))}</small>"
     head = f"<h3>{H.esc(j['variant'])} M{j['mode']}{j.get('submode') or ''}{H.esc(against)}: " + (
-        f'<span class="{cls}">{H.esc(verdict)}</span>' if verdict else H.esc(j.get("status", ""))) + "</h3>"
+        f'<span class="{cls}">{H.esc(verdict)}</span>{note}' if verdict else H.esc(j.get("status", ""))) + "</h3>"
     start = j.get("start") or j.get("representative") or {}
     ro = j.get("rollout") or {}
     lead = (f"<p>From {H.esc(H.state_text(start))}"
