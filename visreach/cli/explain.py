@@ -30,7 +30,8 @@ def _mode_id(text: str | None) -> int | None:
 @click.argument("spec", type=click.Path(dir_okay=False))
 @click.option("--run", "run", type=click.Path(file_okay=False), help="The verify run folder (default: runs/NAME).")
 @click.option("--mode", "mode", default=None, metavar="ID", help="Only this mode (e.g. 2 or M2; default: every mode).")
-@click.option("--variant", default=None, help="Only this variant's vision-induced modes (default: every variant).")
+@click.option("--variant", default=None, help="Only this variant's modes: its vision-induced ones, and those where it fails and a "
+              "variant one sensor setting apart does not (default: every variant).")
 @click.option("--fill", type=click.Choice(["background", "blur", "reference"]), default="background", show_default=True,
               help="What replaces occluded pixels: the median colour around them, a blur, or the reference "
                    "variant's image of the same state (needs an image sensor there).")
