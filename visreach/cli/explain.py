@@ -30,7 +30,8 @@ def _mode_id(text: str | None) -> int | None:
 @click.argument("spec", type=click.Path(dir_okay=False))
 @click.option("--run", "run", type=click.Path(file_okay=False), help="The verify run folder (default: runs/NAME).")
 @click.option("--mode", "mode", default=None, metavar="ID", help="Only this mode (e.g. 2 or M2; default: every mode).")
-@click.option("--variant", default=None, help="Only this variant's vision-induced modes (default: every variant).")
+@click.option("--variant", default=None, help="Only this variant's modes: its vision-induced ones, and those where it fails and a "
+              "variant one sensor setting apart does not (default: every variant).")
 @click.option("--fill", type=click.Choice(["background", "blur", "reference"]), default="background", show_default=True,
               help="What replaces occluded pixels: the median colour around them, a blur, or the reference "
                    "variant's image of the same state (needs an image sensor there).")
@@ -83,14 +84,10 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
         _hypotheses(loaded, datas, run_dir, log, rebuild)
         return
     sets, notes = failure_sets(datas, reference_of(loaded))
-    from ..analysis.conditions import one_condition
+    from ..analysis.conditions import one_apart
 
     # vision-induced sets, and the sets where two variants that differ by one condition differ (night-only)
-    def one_apart(fs) -> bool:
-        a, b = datas[fs.actual].variant, datas[fs.reference].variant
-        return a is not None and b is not None and one_condition(a, b) is not None
-
-    sets = [fs for fs in sets if (fs.kind == "vision" or (fs.kind == "difference" and one_apart(fs)))
+    sets = [fs for fs in sets if (fs.kind == "vision" or one_apart(fs, datas))
             and (variant is None or fs.actual == variant)]
     if not sets:
         raise UserError(" ".join(notes) or f"{run_dir}: no vision-induced failures of {variant or 'any variant'} "
