@@ -176,11 +176,15 @@ def test_verify_one_variant_into_a_run_keeps_the_others(specs, runs, tmp_path, c
     uni, dint = specs
     a = copy_run(runs[0], tmp_path / "uni")
     before = read(a)
+    with h5py.File(a / "results.h5") as fh:
+        check = fh["nominal"].attrs["horizon_check"]
     code, _, err = cli(["verify", uni, "--out", a, "--variant", "biased", "--variant", "biased", "--quiet",
                         "--workers", 1], capsys)
     assert code == 0, err
     after = read(a)
     assert list(after) == ["nominal", "biased"]
+    with h5py.File(a / "results.h5") as fh:
+        assert fh["nominal"].attrs["horizon_check"] == check  # the kept tube keeps its horizon check
     assert (after["nominal"].tube == before["nominal"].tube).all()
     assert (after["biased"].tube == before["biased"].tube).all()
     summary = json.loads((a / "summary.json").read_text())

@@ -146,8 +146,10 @@ def _read_kept(loaded: LoadedSpec, path: Path, names: list[str]) -> dict[str, St
             snapshots = {float(g[f"snapshots/{k}"].attrs["time"]): get(f"snapshots/{k}")
                          for k in g.get("snapshots", {})}
             a = g.attrs
+            # The horizon check travels with its tube: without it a kept variant would read as unchecked.
+            info = {"horizon_check": json.loads(a["horizon_check"])} if "horizon_check" in a else {}
             solution = _StoredSolution(get("value"), float(a["time_reached"]), int(a["steps"]), str(a["stop_reason"]),
-                                       snapshots)
+                                       snapshots, info)
             kept[name] = StoredResult(loaded.variants[name], sampled, get("target"),
                                       get("obstacle") if "obstacle" in g else None, solution,
                                       np.asarray(get("tube"), bool))
