@@ -88,8 +88,8 @@ def make_plan(loaded: LoadedSpec, datas: dict, options: Options, run: Path) -> P
         inner = loaded.variants[v].spec.policy.config.get("inner")
         own = loaded.variants[labels].spec.policy.model_dump(mode="json")
         if inner != {"type": own["type"], "config": own["config"]}:
-            raise UserError(f"--labels {labels}: its policy is not variant {v!r}'s watched (inner) policy, so its "
-                            "tube does not say where that policy fails")
+            raise UserError(f"--labels {labels}: its policy is not the policy variant {v!r} watches (its inner "
+                            "one), so its tube does not say where that policy fails")
     elif options.labels:
         raise UserError("--labels: only with --mode monitor or both (retraining learns from the variant's own tube)")
     elif policy == "monitored":
