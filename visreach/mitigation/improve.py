@@ -377,21 +377,23 @@ def _write_summary(out: Path, summary: dict) -> None:
 
 def table(records: list[dict]) -> list[str]:
     """The per-round lines the command prints at the end."""
-    lines = ["round  tube            vision-induced  fixed   newly failing (>1 cell)  held-out RMSE on failing"
-             "  certified"]
+    rows = [("round", "tube", "vision-induced", "fixed", "newly failing (>1 cell)", "held-out RMSE on failing",
+             "certified")]
     for r in records:
-        vis = str(r.get("vision_induced", "-"))
+        later = r["round"] > 0
         net = r.get("network", {}).get("held_out", {}).get("rmse_on_failing_after")
-        rmse = ", ".join(f"{k} {v:g}" for k, v in net.items()) if net else "-"
+        error = ", ".join(f"{k} {v:g}" for k, v in net.items()) if net else "-"
         if "monitor" in r:
             h = r["monitor"]["held_out"]
-            rmse += f"; monitor recall {h.get('recall', 0):.2f} at {r['monitor']['threshold']:g}"
+            error += f"; monitor recall {h.get('recall', 0):.2f} at {r['monitor']['threshold']:g}"
         cert = r.get("certificate")
-        certified = f"{cert['certified_fraction_of_complement']:.1%}" if cert else "-"
-        lines.append(f"{r['round']:>5}  {r['tube_fraction']:6.2%} ({r['tube_cells']:>6})  {vis:>14}  "
-                     f"{r['fixed'] if r['round'] else '-':>5}   {r['newly_failing'] if r['round'] else '-':>6} "
-                     f"({r['newly_failing_far'] if r['round'] else '-'}){'':<14}  {rmse:<25} {certified}")
-    return lines
+        rows.append((str(r["round"]), f"{r['tube_fraction']:.2%} ({r['tube_cells']:,})",
+                     f"{r['vision_induced']:,}" if "vision_induced" in r else "-",
+                     f"{r['fixed']:,}" if later else "-",
+                     f"{r['newly_failing']:,} ({r['newly_failing_far']:,})" if later else "-", error,
+                     f"{cert['certified_fraction_of_complement']:.1%}" if cert else "-"))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    return ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
 
 
 def figure(records: list[dict], path: Path) -> None:
