@@ -417,7 +417,9 @@ def figure(records: list[dict], path: Path) -> None:
     b.set_xlabel("round")
     b.set_ylabel("cells")
     b.set_xticks(k[1:] or [1])
-    b.legend()
+    top = max([r["fixed"] for r in records[1:]] + [r["newly_failing"] for r in records[1:]] + [1])
+    b.set_ylim(0, 1.3 * top)  # room for the legend above the bars
+    b.legend(loc="upper right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
