@@ -20,6 +20,8 @@ from visreach.mitigation import dataset
 from visreach.mitigation.improve import Options, counts, improve
 
 ARGS = ["--samples", "200", "--epochs", "1", "--workers", "1", "--quiet"]
+# a small certificate (4 rollouts from the tube's complement, 1 from the tube, 1 from the band)
+CERTIFY = ["--certify", "--epsilon", "0.5", "--confidence", "0.9", "--tube-samples", "1", "--band-samples", "1"]
 
 
 def run(capsys, *args):
@@ -64,7 +66,8 @@ def one_round(start, tmp_path_factory):
     _, run_dir = start
     out = tmp_path_factory.mktemp("improve-out") / "loop"
     try:
-        main(["improve", str(SPECS / "taxinet.yaml"), "--run", str(run_dir), "--rounds", "1", "--out", str(out), *ARGS])
+        main(["improve", str(SPECS / "taxinet.yaml"), "--run", str(run_dir), "--rounds", "1", "--out", str(out), *ARGS,
+              *CERTIFY])
     except SystemExit as exc:
         assert not exc.code, exc
     return out
@@ -114,6 +117,12 @@ def test_a_round_records_what_its_files_hold(start, one_round):
     assert not {tuple(np.round(s, 6)) for s in train.states} & nodes
     assert record["leakage"]["checked"] and record["leakage"]["shared_poses"] == 0
     assert (out / "improve.png").stat().st_size > 1000
+    # the certificate is the one `visreach certify` writes into the round's run
+    with h5py.File(out / "round-1" / "run" / "results.h5", "r") as fh:
+        certified = fh["nominal"]["certified"][...].astype(bool)
+    cert = record["certificate"]
+    assert cert["certified_cells"] == certified.sum() and cert["samples"] == 4 and cert["epsilon"] == 0.5
+    assert not (certified & after).any()  # certified states lie outside the tube
 
 
 def test_an_interrupted_loop_resumes_after_its_last_finished_round(start, one_round, tmp_path):
@@ -134,7 +143,8 @@ def test_an_interrupted_loop_resumes_after_its_last_finished_round(start, one_ro
     summary = improve(loaded, run_dir, out, 2, options, workers=1, log=said.append)
     assert "improve: round 1 was finished before: kept" in said
     assert any("resuming at record 200 of 200" in m for m in said)  # round 2's data set, not rendered again
-    assert (out / "round-1" / "round.json").read_bytes() == kept
+    assert (out / "round-1" / "round.json").read_bytes() == kept  # its certificate too: not asked again
+    assert "certificate" not in summary["rounds"][2]
     assert [r["round"] for r in summary["rounds"]] == [0, 1, 2]
     # round 2 starts from round 1: its spec names its own network, trained from round 1's
     derived = load_spec(out / "round-2" / "spec.yaml")

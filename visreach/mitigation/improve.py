@@ -127,16 +127,16 @@ def check_trainable(variant) -> None:
         policy.close()
 
 
-def identity(loaded: LoadedSpec, datas: dict, plan: Plan, options: Options, certify) -> dict:
-    """What every round depends on; a loop resumes only with the same identity."""
+def identity(loaded: LoadedSpec, datas: dict, plan: Plan, options: Options) -> dict:
+    """What every round depends on; a loop resumes only with the same identity. The certificate is not
+    part of it: it measures a round's tube without changing it, so a finished round is certified
+    (again) when a later run of the loop asks for another certificate."""
     from ..core.run_identity import identity as variant_identity
     from .dataset import run_digest
 
     in_run = [n for n in plan.verified if n in datas]
     return {"format": FORMAT, "spec": {n: variant_identity(loaded.variants[n]) for n in plan.verified},
-            "overrides": list(loaded.overrides), "options": asdict(options),
-            "certify": asdict(certify) if certify is not None else None,
-            "run": run_digest(datas, in_run)}
+            "overrides": list(loaded.overrides), "options": asdict(options), "run": run_digest(datas, in_run)}
 
 
 def digest(material: dict) -> str:
@@ -147,7 +147,7 @@ def _differences(stored: dict, current: dict) -> str:
     from ..core.run_identity import differences
 
     said = []
-    for key in ("options", "certify"):
+    for key in ("options",):
         a, b = stored.get(key) or {}, current.get(key) or {}
         said += [f"{key}.{k} is {a.get(k)!r} there, {b.get(k)!r} here" for k in sorted(set(a) | set(b))
                  if a.get(k) != b.get(k)]
@@ -202,7 +202,7 @@ def improve(loaded: LoadedSpec, run: Path, out: Path, rounds: int, options: Opti
 
     run, out = Path(run), Path(out)
     datas, plan = check(loaded, run, rounds, options)
-    material = identity(loaded, datas, plan, options, certify)
+    material = identity(loaded, datas, plan, options)
     key = digest(material)
     summary_path = out / SUMMARY
     if summary_path.exists():
@@ -219,6 +219,7 @@ def improve(loaded: LoadedSpec, run: Path, out: Path, rounds: int, options: Opti
     summary = {"format": FORMAT, "spec": str(loaded.file), "run": str(run), "variant": plan.variant,
                "mode": options.mode, "labels": plan.labels, "reference": plan.reference,
                "verified": list(plan.verified), "identity_digest": key, "identity": material, "rounds": records}
+    _write_summary(out, summary)  # first: a half-done round 1 is this loop's too, and refused to another
     prev_loaded, prev_run = loaded, run
     for k in range(1, rounds + 1):
         folder = out / f"round-{k}"
@@ -227,6 +228,9 @@ def improve(loaded: LoadedSpec, run: Path, out: Path, rounds: int, options: Opti
             derived = load_spec(folder / round_spec.FILE)
             check_run_folder(derived, folder / "run")  # its files are still those it was verified with
             log(f"improve: round {k} was finished before: kept")
+            if certify is not None and (finished.get("certificate") or {}).get("options") != asdict(certify):
+                finished["certificate"] = _certify(derived, folder / "run", plan.variant, certify, workers, log)
+                atomic_write(folder / ROUND, json.dumps(finished, indent=2) + "\n")
         else:
             started = time.perf_counter()
             finished = _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certify, key,
@@ -342,15 +346,8 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
            reporter=reporter)
     times["verify_s"] = round(time.perf_counter() - t, 1)
     if certify is not None:
-        from ..analysis.certify import certify as run_certify
-
         t = time.perf_counter()
-        certs = run_certify(derived, from_h5(folder / "run", derived), folder / "run", [plan.variant], certify,
-                            workers=workers or 1, log=log)
-        c = certs[plan.variant]
-        record["certificate"] = {k2: c[k2] for k2 in ("samples", "samples_failed", "outliers", "epsilon", "beta",
-                                                     "level", "certified_cells", "complement_cells",
-                                                     "certified_fraction_of_complement", "sentence") if k2 in c}
+        record["certificate"] = _certify(derived, folder / "run", plan.variant, certify, workers, log)
         times["certify_s"] = round(time.perf_counter() - t, 1)
     # 5. against round 0
     now = from_h5(folder / "run", derived)
@@ -368,6 +365,17 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
     record["identity_digest"] = key
     atomic_write(folder / ROUND, json.dumps(record, indent=2) + "\n")  # last: the round is done
     return record
+
+
+def _certify(derived: LoadedSpec, run: Path, variant: str, certify, workers, log) -> dict:
+    """`visreach certify` of the round's tube (written into its run, as certify writes), and its numbers."""
+    from ..analysis.certify import certify as run_certify
+    from ..analysis.data import from_h5
+
+    c = run_certify(derived, from_h5(run, derived), run, [variant], certify, workers=workers or 1, log=log)[variant]
+    out = {k: c[k] for k in ("samples", "samples_failed", "outliers", "epsilon", "beta", "level", "certified_cells",
+                             "complement_cells", "certified_fraction_of_complement", "sentence") if k in c}
+    return out | {"options": asdict(certify)}
 
 
 def _write_summary(out: Path, summary: dict) -> None:
