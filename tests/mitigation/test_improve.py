@@ -66,8 +66,7 @@ def one_round(start, tmp_path_factory):
     _, run_dir = start
     out = tmp_path_factory.mktemp("improve-out") / "loop"
     try:
-        main(["improve", str(SPECS / "taxinet.yaml"), "--run", str(run_dir), "--rounds", "1", "--out", str(out), *ARGS,
-              *CERTIFY])
+        main(["improve", str(SPECS / "taxinet.yaml"), "--run", str(run_dir), "--rounds", "1", "--out", str(out), *ARGS])
     except SystemExit as exc:
         assert not exc.code, exc
     return out
@@ -117,12 +116,7 @@ def test_a_round_records_what_its_files_hold(start, one_round):
     assert not {tuple(np.round(s, 6)) for s in train.states} & nodes
     assert record["leakage"]["checked"] and record["leakage"]["shared_poses"] == 0
     assert (out / "improve.png").stat().st_size > 1000
-    # the certificate is the one `visreach certify` writes into the round's run
-    with h5py.File(out / "round-1" / "run" / "results.h5", "r") as fh:
-        certified = fh["nominal"]["certified"][...].astype(bool)
-    cert = record["certificate"]
-    assert cert["certified_cells"] == certified.sum() and cert["samples"] == 4 and cert["epsilon"] == 0.5
-    assert not (certified & after).any()  # certified states lie outside the tube
+    assert "certificate" not in record
 
 
 def test_an_interrupted_loop_resumes_after_its_last_finished_round(start, one_round, tmp_path):
@@ -143,7 +137,7 @@ def test_an_interrupted_loop_resumes_after_its_last_finished_round(start, one_ro
     summary = improve(loaded, run_dir, out, 2, options, workers=1, log=said.append)
     assert "improve: round 1 was finished before: kept" in said
     assert any("resuming at record 200 of 200" in m for m in said)  # round 2's data set, not rendered again
-    assert (out / "round-1" / "round.json").read_bytes() == kept  # its certificate too: not asked again
+    assert (out / "round-1" / "round.json").read_bytes() == kept
     assert "certificate" not in summary["rounds"][2]
     assert [r["round"] for r in summary["rounds"]] == [0, 1, 2]
     # round 2 starts from round 1: its spec names its own network, trained from round 1's
@@ -152,6 +146,23 @@ def test_an_interrupted_loop_resumes_after_its_last_finished_round(start, one_ro
     t0, t2 = tubes(run_dir / "results.h5"), tubes(out / "round-2" / "run" / "results.h5")
     assert summary["rounds"][2]["fixed"] == (t0["nominal"] & ~t2["nominal"]).sum()
     assert summary["rounds"][2]["newly_failing"] == (t2["nominal"] & ~t0["nominal"]).sum()
+
+
+def test_certify_certifies_finished_rounds_as_visreach_certify_does(start, one_round, tmp_path, capsys):
+    _, run_dir = start
+    out = tmp_path / "loop"
+    shutil.copytree(one_round, out)
+    code, said = run(capsys, "improve", SPECS / "taxinet.yaml", "--run", run_dir, "--rounds", "1", "--out", out,
+                     *ARGS, *CERTIFY)
+    assert code == 0, said.err
+    record = json.loads((out / "round-1" / "round.json").read_text())
+    with h5py.File(out / "round-1" / "run" / "results.h5", "r") as fh:
+        certified = fh["nominal"]["certified"][...].astype(bool)
+    cert = record["certificate"]
+    assert cert["certified_cells"] == certified.sum() and cert["samples"] == 4 and cert["epsilon"] == 0.5
+    assert not (certified & tubes(out / "round-1" / "run" / "results.h5")["nominal"]).any()  # outside the tube
+    assert json.loads((out / "improve.json").read_text())["rounds"][1]["certificate"] == cert
+    assert f"{cert['certified_fraction_of_complement']:.1%}" in said.out  # in the table
 
 
 def test_a_loop_with_other_settings_is_refused_not_mixed(start, one_round, capsys):
