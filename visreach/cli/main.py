@@ -11,7 +11,7 @@ import click
 
 from .. import __version__
 from ..core.errors import UserError
-from . import certify, explain, inspect_commands, mitigation, result_commands, run_commands, spec_commands
+from . import certify, explain, inspect_commands, mitigation, result_commands, run_commands, spec_commands, sweep
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -20,7 +20,8 @@ def cli() -> None:
     """Find the closed-loop failures of vision-based controllers with Hamilton-Jacobi reachability."""
 
 
-for _module in (spec_commands, run_commands, inspect_commands, result_commands, certify, explain, mitigation):
+for _module in (spec_commands, run_commands, inspect_commands, result_commands, certify, explain, mitigation,
+                sweep):
     for _command in _module.COMMANDS:
         cli.add_command(_command)
 

@@ -34,12 +34,14 @@ from .context import ReportContext, build_context
 from .files import atomic_write, plain
 from .model import Report, Section, SectionBuilder, failed_section
 from .sections import agreement, certificate, explain, failure_sets, falsify, hypotheses, monitor, slices, summary
+from .sections import monitor_sweep
 
 REPORT_VERSION = 1
 
 SECTIONS: list[SectionBuilder] = [summary.BUILDER, slices.BUILDER, failure_sets.BUILDER, explain.BUILDER,
                                   hypotheses.BUILDER,
-                                  agreement.BUILDER, certificate.BUILDER, monitor.BUILDER, falsify.BUILDER]
+                                  agreement.BUILDER, certificate.BUILDER, monitor.BUILDER, monitor_sweep.BUILDER,
+                                  falsify.BUILDER]
 
 
 def add_section(builder: SectionBuilder, after: str | None = None) -> None:
