@@ -174,9 +174,22 @@ def test_the_command_writes_the_curve_and_the_report_shows_it(run, tmp_path):
     main(["sweep-monitor", str(spec), "--run", str(copy), "--thresholds", "0.5,0.9", "--quiet"])
     record = json.loads((copy / "monitor-sweep" / "nominal.json").read_text())
     assert record["complete"] and [p["threshold"] for p in record["points"]] == [0.5, 0.9]
+    assert set(record["recommended"]) == {"max_false_fire", "all"}
     assert (copy / "monitor-sweep" / "nominal.png").read_bytes()[:4] == b"\x89PNG"
     report = write_report_from_run(loaded, copy, log=lambda _m: None, simulate=False)
     assert "monitor-sweep" in [s.anchor for s in report.sections]
     shown = json.loads((copy / "report.json").read_text())["monitor_sweep"]["nominal"]
     assert shown["points"] == record["points"]
     assert (copy / "report" / "monitor_sweep_nominal.png").exists()
+
+
+def test_the_recommended_threshold_is_read_off_the_curve(run):
+    """The recommendation is recomputed here from the points: the most cells removed within the budget."""
+    from visreach.mitigation.threshold_sweep import recommend
+
+    points = [p.record for p in run[3].points]
+    budget = sorted(p["false_fires"]["all"] for p in points)[1]  # the two highest thresholds qualify
+    ok = [p for p in points if p["false_fires"]["all"] <= budget and p["newly_failing_far"] == 0]
+    best = max(ok, key=lambda p: (p["vision_removed"], -p["threshold"]))["threshold"]
+    assert recommend(points, budget)["all"] == best
+    assert recommend(points, -1.0)["all"] is None

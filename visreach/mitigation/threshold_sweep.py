@@ -189,7 +189,7 @@ def _solve(v: Variant, field_: np.ndarray):
 
 
 def sweep(loaded: LoadedSpec, run: Path, name: str, thresholds: list[float] | None = None,
-          log: Log = print, out: Path | None = None) -> Sweep:
+          log: Log = print, out: Path | None = None, max_false_fire: float = 0.02) -> Sweep:
     """The monitored variant `name`'s closed loop at each threshold, from the fields of the run in `run`.
     With `out`, the record (JSON) is rewritten after every threshold, so an interrupted sweep keeps the
     thresholds it finished."""
@@ -284,10 +284,29 @@ def sweep(loaded: LoadedSpec, run: Path, name: str, thresholds: list[float] | No
             log(warning)
         if out is not None:
             write_record(record, out)
+    record["recommended"] = recommend(record["points"], max_false_fire)
     record["complete"] = True
     if out is not None:
         write_record(record, out)
     return Sweep(name, inner_name, reference, t0, tuple(points), record)
+
+
+def recommend(points: list[dict], max_false_fire: float) -> dict:
+    """Per false-fire measure (over all sampled safe states; at each small unseen axis's last node, e.g.
+    the top speed), the threshold that removes the most vision-induced cells (the lowest on a tie) with
+    false fires at or under `max_false_fire` and no newly failing cell more than one cell from the
+    boundary; None where none qualifies."""
+    measures = {"all": lambda p: p["false_fires"]["all"]}
+    for axis, rates in (points[0]["false_fires"]["by_axis"] if points else {}).items():
+        last = list(rates)[-1]
+        measures[f"{axis}={last}"] = lambda p, axis=axis, last=last: p["false_fires"]["by_axis"][axis][last]
+    out = {"max_false_fire": max_false_fire}
+    for key, rate in measures.items():
+        ok = [p for p in points if p.get("vision_removed") is not None and rate(p) is not None
+              and rate(p) <= max_false_fire and p["newly_failing_far"] == 0]
+        best = min(ok, key=lambda p: (-p["vision_removed"], p["threshold"]), default=None)
+        out[key] = None if best is None else best["threshold"]
+    return out
 
 
 def write_record(record: dict, path: Path) -> None:

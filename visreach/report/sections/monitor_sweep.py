@@ -100,7 +100,14 @@ def build(ctx) -> list:
             f"cells are {H.esc(record['inner'])}'s tube minus {H.esc(record['reference'] or '(no reference)')}'s "
             f"({record['vision_induced_cells'] if record['vision_induced_cells'] is not None else '-'} cells); false "
             f"fires are on the sampled states {H.esc(record['inner'])}'s tube calls safe.</p>")
-        if record["points"]:
+        best = record.get("recommended") or {}
+        if best:
+            parts.append(f"<p>Most vision-induced cells removed with at most {best['max_false_fire']:.1%} false fires "
+                         "and no newly failing cell more than one cell from the boundary: "
+                         + "; ".join(f"false fires {'over all states' if k == 'all' else 'at ' + k}: "
+                                     + ("none" if t is None else f"{t:g}") for k, t in best.items() if k != "max_false_fire")
+                         + f" (the spec's: {record['run_threshold']:g}).</p>")
+        if record["points"] and record.get("reference"):
             html, _ = book.draw(f"monitor_sweep_{name}", f"closed-loop threshold curve of {name}",
                                 "One point per threshold: vision-induced cells removed against false fires.",
                                 curve_png, record)
