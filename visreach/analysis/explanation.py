@@ -153,6 +153,24 @@ def stored(folder: Path, tag: str, key: str, options: Options | None = None) -> 
     return j
 
 
+class FolderStore:
+    """Where explanations are kept: FOLDER/TAG.json and TAG.npz. A cluster's worker is given a store
+    of its own (analysis/explain_tasks.py), whose saves travel back to the driver, which writes them here."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+
+    def stored(self, tag: str, key: str, options: Options | None = None) -> dict | None:
+        return stored(self.folder, tag, key, options)
+
+    def save(self, tag: str, out: dict, arrays: dict) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(self.folder / f"{tag}.npz", **arrays)
+        tmp = self.folder / f".{tag}.json.tmp"
+        tmp.write_text(json.dumps(out, indent=2) + "\n")
+        tmp.replace(self.folder / f"{tag}.json")
+
+
 def mode_tag(fs, mode) -> str:
     """The explanation's file name: the set and the mode, with its sub-mode's letter where split."""
     return f"{fs.key.replace(':', '_')}_M{mode.id}{mode.extra.get('submode', '')}"
@@ -165,20 +183,20 @@ def _outcome(ro, sets) -> dict:
 
 
 def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options(), log=print,
-                 loops=None, starts: list[dict] | None = None, fill_variant=None) -> dict:
+                 loops=None, starts: list[dict] | None = None, fill_variant=None, store=None) -> dict:
     """The explanation of one mode of a failure set (or of one of its sub-modes: mode.extra holds its
     letter), from the store when the same one was made before.
     It starts from the first of `starts` (default: the representative) where the actual variant fails
-    and the reference succeeds."""
+    and the reference succeeds. `store`: where it is looked up and kept (default: `folder`)."""
     actual, reference = datas[fs.actual].variant, datas[fs.reference].variant
     if actual is None or reference is None:
         raise UserError("explain needs the spec (the run folder alone does not say how to simulate)")
     tag = mode_tag(fs, mode)
     key = cache_key(fs, mode, actual, reference, options, starts)
-    folder.mkdir(parents=True, exist_ok=True)
-    old = stored(folder, tag, key, options)
+    store = store or FolderStore(folder)
+    old = store.stored(tag, key, options)
     if old is not None:
-        log(f"explain: {fs.actual} M{mode.id}{mode.extra.get('submode', '')}: reused {folder / (tag + '.json')}")
+        log(f"explain: {fs.actual} M{mode.id}{mode.extra.get('submode', '')}: reused {Path(folder) / (tag + '.json')}")
         old["reused"] = True
         return old
     loops = {} if loops is None else loops
@@ -215,11 +233,7 @@ def explain_mode(fs, mode, datas: dict, folder: Path, options: Options = Options
     if mode.extra.get("submode"):
         out["submode"] = mode.extra["submode"]
     out.update({"key": key, "tag": tag})
-    arrays = out.pop("_arrays")
-    np.savez_compressed(folder / f"{tag}.npz", **arrays)
-    tmp = folder / f".{tag}.json.tmp"
-    tmp.write_text(json.dumps(out, indent=2) + "\n")
-    tmp.replace(folder / f"{tag}.json")
+    store.save(tag, out, out.pop("_arrays"))
     out["reused"] = False
     return out
 

@@ -369,16 +369,18 @@ def _verdict(h, grid_part, rolls, sites, cfs) -> tuple[str, str]:
 
 # --- every entry, stored ---------------------------------------------------------------------------
 
-def run_hypotheses(loaded, datas, out: Path, log=print, reuse: bool = True, only=None) -> list[dict]:
+def run_hypotheses(loaded, datas, out: Path, log=print, reuse: bool = True, only=None, executor=None) -> list[dict]:
     """Test every hypothesis of the spec (or those named in `only`), reusing stored answers made under the
     same key; store each in OUT/hypotheses/NAME.json. Entries whose variants are not in `datas` are
-    skipped with a note in their answer."""
+    skipped with a note in their answer. `executor` (one that runs jobs, a `RayExecutor`): each
+    hypothesis to test is one task on its workers, answered there as it would be here."""
     todo = [h for h in entries(loaded) if only is None or h.name in only]
     if not todo:
         return []
     reference = reference_of(loaded)
     folder = Path(out) / FOLDER
     answers, opened = [], {}
+    remote = [] if executor is not None and hasattr(executor, "map") else None
 
     def loops(name):
         if name not in opened:
@@ -404,10 +406,19 @@ def run_hypotheses(loaded, datas, out: Path, log=print, reuse: bool = True, only
                 log(f"hypotheses: {h.name}: {got['verdict']} (stored answer reused)")
                 answers.append(got | {"reused": True})
                 continue
+            if remote is not None:  # answered below, on the executor's workers
+                remote.append((len(answers), h, key))
+                answers.append(None)
+                continue
             j = answer_hypothesis(h, loaded, datas, loops, log=log) | {"key": key}
             folder.mkdir(parents=True, exist_ok=True)
             (folder / f"{h.name}.json").write_text(json.dumps(j, indent=2) + "\n")
             answers.append(j)
+        if remote:
+            from .explain_tasks import ExplainOn
+
+            for i, j in ExplainOn(executor, datas, loaded, folder, log).hypotheses(remote).items():
+                answers[i] = j
     finally:
         for loop, _ in opened.values():
             loop.close()

@@ -68,9 +68,25 @@ def units(fs, mode, split: Split | None, seed: int = 0) -> list[tuple]:
     return [(mode, first + [s for s in candidates(fs, mode, TRIES, seed) if s not in first])]
 
 
-def explain_findings(sets, datas: dict, loops, budget, folder: Path, log=print, seed: int = 0) -> dict:
+class FolderSplits:
+    """The splits stored in RUN/explain/mechanisms.json (a cluster's worker gets its own, explain_tasks.py)."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+
+    def get(self, fs, mode) -> Split | None:
+        return stored_split(self.folder, fs, mode)
+
+    def put(self, fs, split: Split) -> None:
+        _save_split(self.folder, fs, split)
+
+
+def explain_findings(sets, datas: dict, loops, budget, folder: Path, log=print, seed: int = 0, executor=None) -> dict:
     """Split and explain every confirmed vision-induced mode of `sets` within `budget` (the spec's
-    report.explain.budget); `loops`: failures.Loops. Returns what the report says of it."""
+    report.explain.budget); `loops`: failures.Loops. Returns what the report says of it.
+    `executor` (one that runs jobs, a `RayExecutor`): each mode, its split and its explanations, is one
+    task on one of its workers, the modes in the same order as here (each mode's share is what the
+    ones before it left), so the explanations are the ones made here; the stores stay in `folder`."""
     folder = Path(folder)
     renders = budget.renders if budget.renders is not None else math.inf
     seconds = budget.seconds if budget.seconds is not None else math.inf
@@ -82,9 +98,15 @@ def explain_findings(sets, datas: dict, loops, budget, folder: Path, log=print, 
     todo.sort(key=lambda t: (t[1].id, order[t[0].key]))
     t0, r0 = time.perf_counter(), loops.image_renders()
     out = {"budget": {"renders": budget.renders, "seconds": budget.seconds}, "modes": [], "skipped": []}
+    remote = [0]  # the image renders made on the executor's workers
+    on_executor = executor is not None and hasattr(executor, "map")
+    if on_executor and todo:
+        from .explain_tasks import ExplainOn
+
+        cluster = ExplainOn(executor, datas, None, folder, log)
 
     def left() -> tuple[float, float]:
-        return renders - (loops.image_renders() - r0), seconds - (time.perf_counter() - t0)
+        return renders - (loops.image_renders() - r0 + remote[0]), seconds - (time.perf_counter() - t0)
 
     for i, (fs, m) in enumerate(todo):
         r_left, s_left = left()
@@ -94,47 +116,68 @@ def explain_findings(sets, datas: dict, loops, budget, folder: Path, log=print, 
             out["skipped"].append({"set": fs.key, "mode": m.id, "why": "the run's explanation budget was spent"})
             log(f"explain: {label}: skipped, the run's explanation budget is spent")
             continue
-        key = split_key(fs, m, datas, seed)
-        split = stored_split(folder, fs, m)
-        if split is None or split.key != key:
-            for v in (fs.actual, fs.reference):
-                loops.get(v)
-            # the split may take up to half the mode's share: the explanations need the rest
-            split = split_mode(fs, m, datas, loops, share_r / 2, seed=seed, log=log)
-            split = replace(split, key=key)
-            _save_split(folder, fs, split)
+        if on_executor:
+            split, modes, skipped, made = cluster.verify_mode(fs, m, r_left, s_left, len(todo) - i, seed)
+            remote[0] += made
+        else:
+            split, modes, skipped = explain_one(fs, m, datas, loops, left, len(todo) - i, FolderSplits(folder),
+                                                None, folder, seed, log)
         fs.mechanisms[m.id] = split
-        work = units(fs, m, split, seed)
-        for j, (unit, starts) in enumerate(work):
-            r_left, s_left = left()
-            # this mode's share of what is left, split among its sub-modes
-            mine_r = r_left / (len(todo) - i) / (len(work) - j)
-            mine_s = s_left / (len(todo) - i) / (len(work) - j)
-            name = f"{label}{unit.extra.get('submode', '')}"
-            steps = math.ceil(datas[fs.actual].variant.spec.analysis.horizon / DEFAULT_DT - 1e-9)
-            if mine_r < 2 * steps or mine_s <= 0:  # not even the failing and the reference rollout
-                out["skipped"].append({"set": fs.key, "mode": m.id, "submode": unit.extra.get("submode"),
-                                       "why": "the run's explanation budget was spent"})
-                log(f"explain: {name}: skipped, the run's explanation budget is spent")
-                continue
-            # no seconds in the budget: a day, so that the stored budget stays a plain number
-            options = Options(max_renders=max(1, int(min(mine_r, 10**9))), max_seconds=max(min(mine_s, 86_400.0), 1e-3),
-                              seed=seed)
-            for v in (fs.actual, fs.reference):
-                loops.get(v)  # explain_mode works on the loops already open (Loops.loops)
-            got = explain_mode(fs, unit, datas, folder, options, log=log, loops=loops.loops, starts=starts)
-            out["modes"].append({"set": fs.key, "mode": m.id, "submode": unit.extra.get("submode"),
-                                 "status": got.get("status"), "verdicts": got.get("verdicts") or [],
-                                 "renders": 0 if got.get("reused") else got.get("renders", 0),
-                                 "seconds": 0.0 if got.get("reused") else got.get("seconds", 0.0),
-                                 "reused": bool(got.get("reused")), "tag": got.get("tag"),
-                                 "cut_short": bool(got.get("cut_short"))})
-    out["renders"] = loops.image_renders() - r0
+        out["modes"] += modes
+        out["skipped"] += skipped
+    out["renders"] = loops.image_renders() - r0 + remote[0]
     out["seconds"] = round(time.perf_counter() - t0, 2)
     # renders are counted before each step is started; seconds are checked then too, so a step begun
     # in time (a rollout, the maps) may end after the budget's last second
     out["within_budget"] = out["renders"] <= renders and out["seconds"] <= seconds
     log(f"explain: {len(out['modes'])} explanation(s) of {len(todo)} confirmed mode(s) in {out['seconds']:.1f} s, "
-        f"{out['renders']} renders (budget {budget.renders or '-'} renders, {budget.seconds or '-'} s)")
+        f"{out['renders']} renders (budget {budget.renders or '-'} renders, {budget.seconds or '-'} s)"
+        + (getattr(executor, "where", "") if on_executor else ""))
     return out
 
+
+def explain_one(fs, m, datas: dict, loops, left, n_rest: int, splits, store, folder: Path, seed: int = 0,
+                log=print) -> tuple[Split, list[dict], list[dict]]:
+    """One mode of explain_findings: its split by mechanism and the explanation of each unit, each
+    given its share of what `left()` says is left ((renders, seconds)), shared with the `n_rest` modes
+    from this one on. `splits` and `store` hold the splits and explanations (None: `folder`)."""
+    modes, skipped = [], []
+    r_left, _ = left()
+    share_r = r_left / n_rest
+    label = f"{fs.actual} M{m.id}"
+    key = split_key(fs, m, datas, seed)
+    split = splits.get(fs, m)
+    if split is None or split.key != key:
+        for v in (fs.actual, fs.reference):
+            loops.get(v)
+        # the split may take up to half the mode's share: the explanations need the rest
+        split = split_mode(fs, m, datas, loops, share_r / 2, seed=seed, log=log)
+        split = replace(split, key=key)
+        splits.put(fs, split)
+    fs.mechanisms[m.id] = split
+    work = units(fs, m, split, seed)
+    for j, (unit, starts) in enumerate(work):
+        r_left, s_left = left()
+        # this mode's share of what is left, split among its sub-modes
+        mine_r = r_left / n_rest / (len(work) - j)
+        mine_s = s_left / n_rest / (len(work) - j)
+        name = f"{label}{unit.extra.get('submode', '')}"
+        steps = math.ceil(datas[fs.actual].variant.spec.analysis.horizon / DEFAULT_DT - 1e-9)
+        if mine_r < 2 * steps or mine_s <= 0:  # not even the failing and the reference rollout
+            skipped.append({"set": fs.key, "mode": m.id, "submode": unit.extra.get("submode"),
+                            "why": "the run's explanation budget was spent"})
+            log(f"explain: {name}: skipped, the run's explanation budget is spent")
+            continue
+        # no seconds in the budget: a day, so that the stored budget stays a plain number
+        options = Options(max_renders=max(1, int(min(mine_r, 10**9))), max_seconds=max(min(mine_s, 86_400.0), 1e-3),
+                          seed=seed)
+        for v in (fs.actual, fs.reference):
+            loops.get(v)  # explain_mode works on the loops already open (Loops.loops)
+        got = explain_mode(fs, unit, datas, folder, options, log=log, loops=loops.loops, starts=starts, store=store)
+        modes.append({"set": fs.key, "mode": m.id, "submode": unit.extra.get("submode"),
+                      "status": got.get("status"), "verdicts": got.get("verdicts") or [],
+                      "renders": 0 if got.get("reused") else got.get("renders", 0),
+                      "seconds": 0.0 if got.get("reused") else got.get("seconds", 0.0),
+                      "reused": bool(got.get("reused")), "tag": got.get("tag"),
+                      "cut_short": bool(got.get("cut_short"))})
+    return split, modes, skipped

@@ -10,7 +10,8 @@ from pathlib import Path
 import click
 
 from ..core.errors import UserError
-from .options import default_out, load, load_for_run, logger, quiet_option, set_option
+from .options import (cluster_options, default_out, load, load_for_run, logger, quiet_option, rollout_executor,
+                      set_option)
 
 
 def _loaded(spec: str, run_dir: Path, overrides):
@@ -53,10 +54,11 @@ def _mode_id(text: str | None) -> int | None:
               help="Test only the spec's report.hypotheses (stored answers made from the same run and entry are reused).")
 @click.option("--report/--no-report", "rebuild", default=True, show_default=True,
               help="Rebuild the run's report.html with the verdicts.")
+@cluster_options("the explanations (a mode a task) and the hypotheses (one a task)")
 @set_option
 @quiet_option
 def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_renders, max_seconds, seed, parts, hypotheses,
-            rebuild, overrides, quiet):
+            rebuild, executor, address, gpus_per_worker, workers, overrides, quiet):
     """Why each failure mode fails: occlusion, scene parts, training coverage and conditions, each proved or
     refuted by re-simulation where it can be; the verdict chosen first."""
     from ..analysis.data import from_h5, reference_of
@@ -65,7 +67,6 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
     from ..analysis.failures import failure_sets, find_modes
     from ..analysis.trajectories import open_loop
     from ..analysis.verify_explain import stored_split
-    from ..report.attribution import write_figures
 
     log = logger(quiet)
     run_dir = Path(run) if run else default_out(load(spec, overrides))
@@ -78,9 +79,10 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
     if fill_from is not None and fill != "reference":
         raise UserError("--fill-from: only with --fill reference")
     wanted = _mode_id(mode)
+    where = rollout_executor(executor, address, workers, gpus_per_worker, log)
     datas = from_h5(run_dir, loaded)
     if hypotheses:
-        _hypotheses(loaded, datas, run_dir, log, rebuild)
+        _hypotheses(loaded, datas, run_dir, log, rebuild, where)
         return
     sets, notes = failure_sets(datas, reference_of(loaded))
     from ..analysis.conditions import one_condition
@@ -120,18 +122,19 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
     results = []
     started = time.perf_counter()
     try:
+        if where is not None:  # a mode a task on the cluster's workers, each stored here as it comes back
+            from ..analysis.explain_tasks import ExplainOn
+
+            for j in ExplainOn(where, datas, loaded, folder, log).modes(todo, options, fill_variant):
+                results.append(_with_figures(folder, j))
+            todo = []
         for fs, m, starts in todo:
             for name in (fs.actual, fs.reference):
                 if name not in loops:
                     loops[name] = open_loop(datas[name].variant)
             j = explain_mode(fs, m, datas, folder, options, log=log, loops=loops, starts=starts,
                              fill_variant=fill_variant)
-            drawn = j.get("figures") or {}
-            if not j.get("reused") or not all((folder / f).exists() for f in drawn.values()) or not drawn:
-                j["figures"] = write_figures(folder, j)
-                stored = {k: v for k, v in j.items() if k != "reused"}
-                (folder / f"{j['tag']}.json").write_text(json.dumps(stored, indent=2) + "\n")
-            results.append(j)
+            results.append(_with_figures(folder, j))
     except KeyboardInterrupt:
         click.echo(f"\ninterrupted: the {len(results)} finished explanation(s) are kept in {folder}", err=True)
         raise
@@ -151,16 +154,28 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
     if rebuild:
         from ..report.write import write_report_from_run
 
-        write_report_from_run(loaded, run_dir, log=log)
+        write_report_from_run(loaded, run_dir, log=log, executor=where)
 
 
-def _hypotheses(loaded, datas, run_dir: Path, log, rebuild: bool) -> None:
+def _with_figures(folder: Path, j: dict) -> dict:
+    """The explanation with its figures drawn (and named in its stored JSON) unless they are there."""
+    from ..report.attribution import write_figures
+
+    drawn = j.get("figures") or {}
+    if not j.get("reused") or not all((folder / f).exists() for f in drawn.values()) or not drawn:
+        j["figures"] = write_figures(folder, j)
+        stored = {k: v for k, v in j.items() if k != "reused"}
+        (folder / f"{j['tag']}.json").write_text(json.dumps(stored, indent=2) + "\n")
+    return j
+
+
+def _hypotheses(loaded, datas, run_dir: Path, log, rebuild: bool, executor=None) -> None:
     from ..analysis.hypotheses import entries, run_hypotheses
 
     if not entries(loaded):
         raise UserError("--hypotheses: the spec has no report.hypotheses (docs/spec.md#hypotheses)")
     started = time.perf_counter()
-    answers = run_hypotheses(loaded, datas, run_dir, log=log)
+    answers = run_hypotheses(loaded, datas, run_dir, log=log, executor=executor)
     click.echo(f"explain: {len(answers)} hypotheses in {time.perf_counter() - started:.1f} s; answers in "
                f"{run_dir / 'hypotheses'}/")
     for j in answers:
@@ -171,7 +186,7 @@ def _hypotheses(loaded, datas, run_dir: Path, log, rebuild: bool) -> None:
     if rebuild:
         from ..report.write import write_report_from_run
 
-        write_report_from_run(loaded, run_dir, log=log)
+        write_report_from_run(loaded, run_dir, log=log, executor=executor)
 
 
 COMMANDS = (explain,)

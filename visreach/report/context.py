@@ -98,7 +98,8 @@ def _explain_budget(loaded):
 def build_context(loaded, datas: dict[str, VariantData], out: Path, log=print, simulate: bool = True,
                   reporter=None, executor=None) -> ReportContext:
     """`executor`: one that runs jobs (a `RayExecutor`) takes the confirmation's and the agreement's
-    rollouts, the same batches as here; the crash sites and the image grouping run in this process."""
+    rollouts, the same batches as here, and verify's explanations, a mode a task; the crash sites and
+    the image grouping run in this process."""
     reference = reference_of(loaded)
     notes: list[str] = []
     sets = _failure_sets(datas, reference, notes, log)
@@ -145,7 +146,10 @@ def build_context(loaded, datas: dict[str, VariantData], out: Path, log=print, s
                 from ..analysis.verify_explain import explain_findings
 
                 explained = _isolated(notes, log, "verify's explanations of the failure modes", explain_findings,
-                                      sets, datas, loops, budget, Path(out) / "explain", log=log)
+                                      sets, datas, loops, budget, Path(out) / "explain", log=log,
+                                      executor=executor)
+                if explained is not None and hasattr(executor, "map"):  # its image renders, made on the workers
+                    remote += explained.get("renders", 0)
     finally:
         renders = loops.renders() + remote
         loops.close()

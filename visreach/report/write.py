@@ -70,7 +70,7 @@ def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=prin
     out.mkdir(parents=True, exist_ok=True)
     ctx = build_context(loaded, datas, out, log=log, simulate=simulate, reporter=reporter, executor=executor)
     if simulate:
-        _test_hypotheses(loaded, datas, out, log)
+        _test_hypotheses(loaded, datas, out, log, executor)
     report = build_report(ctx, SECTIONS if sections is None else sections, t_start)
     figdir = out / "report"
     figdir.mkdir(exist_ok=True)
@@ -84,14 +84,15 @@ def write_report_from(loaded, datas: dict[str, VariantData], out: Path, log=prin
     return report
 
 
-def _test_hypotheses(loaded, datas, out: Path, log) -> None:
-    """The spec's hypotheses, tested (or their stored answers kept) before the sections read them."""
+def _test_hypotheses(loaded, datas, out: Path, log, executor=None) -> None:
+    """The spec's hypotheses, tested (or their stored answers kept) before the sections read them;
+    on `executor`'s workers when it runs jobs, a hypothesis a task."""
     from ..analysis.hypotheses import entries, run_hypotheses
 
     if not entries(loaded):
         return
     try:
-        run_hypotheses(loaded, datas, out, log=log)
+        run_hypotheses(loaded, datas, out, log=log, executor=executor)
     except Exception as exc:  # the section then says which entries have no answer; the rest is written
         log(f"report: testing the hypotheses failed ({type(exc).__name__}: {exc}); the rest of the report is written")
 

@@ -219,6 +219,8 @@ class _Stream:
                 if ready:
                     self._handle(ready[0])
                 self._watch()
+        except HeadLost:  # every call below would wait on the head (Ray's calls block while its GCS is away)
+            raise
         except BaseException:
             self._kill_all()
             raise
