@@ -171,11 +171,10 @@ def _cli(args: list[str], env: dict) -> subprocess.Popen:
                             env=dict(os.environ, **env, VISREACH_PROGRESS_EVERY="0.2", PYTHONPATH=str(ROOT)))
 
 
-@pytest.mark.skipif(os.environ.get("VISREACH_TEST_RAY_HEAD_LOSS") != "1",
-                    reason="flaky (issue 27): in about 1 of 5 full-suite runs the run outlives its killed head; "
-                           "VISREACH_TEST_RAY_HEAD_LOSS=1 runs it")
 def test_a_lost_head_is_a_clear_error_and_the_same_command_resumes(tmp_path):
-    # one state per task, so that sampling lasts while the head is killed
+    # One state per task, so that sampling lasts while the head is killed. The second node's worker
+    # outlives the head; it is given no more work once the head does not answer, so the run cannot
+    # finish without its head however fast that worker is.
     sets = [a for s in COARSE + ["analysis.batch_size=1"] for a in ("--set", s)]
     out = tmp_path / "run"
     with LocalCluster([{"cpus": 1}, {"cpus": 1}], token=TOKEN) as c:
@@ -192,7 +191,8 @@ def test_a_lost_head_is_a_clear_error_and_the_same_command_resumes(tmp_path):
             rest, _ = proc.communicate(timeout=180)
         except subprocess.TimeoutExpired:
             proc.kill()
-            raise AssertionError("the run did not stop after its head was lost:\n" + "".join(seen))
+            rest, _ = proc.communicate()
+            raise AssertionError("the run did not stop after its head was lost:\n" + "".join(seen) + rest)
         err = "".join(seen) + rest
         assert proc.returncode == 1, err
         assert "error: lost the Ray cluster's head" in err and "run the same command again and it resumes" in err, err

@@ -32,19 +32,16 @@ _HEAD_PORTS = ("--port", "--ray-client-server-port", "--dashboard-port")
 WORKER_PORTS = 60  # per node
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _free_range(n: int, taken: list[int]) -> int:
-    """The first port of n consecutive ports that are free now, below Linux's ephemeral range (where
-    `_free_port` finds the single ports: a worker bound to the dead GCS's port would make a lost head
-    look alive) and apart from the ranges in `taken` (the cluster's other nodes)."""
+def _free_range(n: int, taken: list[tuple[int, int]]) -> int:
+    """The first port of n consecutive ports that are free now, apart from the ranges in `taken`
+    ((first, count) each: the cluster's other ports), which this adds to. Below Linux's ephemeral
+    range (32768 on), where a process that binds port 0 gets its port: a port picked there (the GCS's
+    was) can be taken by another process once its owner is killed, and a dead head whose GCS port
+    something else listens on looks alive (seen: in one of five runs the run went on after its head
+    was killed)."""
     for _ in range(200):
         start = secrets.randbelow(10000 - n) + 20000
-        if any(abs(start - t) < n for t in taken):
+        if any(start < t + w and t < start + n for t, w in taken):
             continue
         try:
             socks = []
@@ -52,12 +49,13 @@ def _free_range(n: int, taken: list[int]) -> int:
                 s = socket.socket()
                 socks.append(s)
                 s.bind(("127.0.0.1", p))
-            return start
         except OSError:
             continue
         finally:
             for s in socks:
                 s.close()
+        taken.append((start, n))
+        return start
     raise RuntimeError(f"no {n} consecutive free ports found")
 
 
@@ -73,7 +71,7 @@ class LocalCluster:
         # every cluster one process joins.
         self.token = token or secrets.token_hex(32)
         self.procs: list[subprocess.Popen | None] = []
-        self.ranges: list[int] = []  # each node's first worker port
+        self.ports: list[tuple[int, int]] = []  # the ports the nodes were given: (first, count) each
         self.dir: str | None = None
         self.address: str | None = None
 
@@ -117,9 +115,8 @@ class LocalCluster:
                 "--object-store-memory", str(self.object_store)]
         ports = _NODE_PORTS + (_HEAD_PORTS if i == 0 else ())
         for flag in ports:
-            args += [flag, str(_free_port())]
-        first = _free_range(WORKER_PORTS, self.ranges)
-        self.ranges.append(first)
+            args += [flag, str(_free_range(1, self.ports))]
+        first = _free_range(WORKER_PORTS, self.ports)
         args += ["--min-worker-port", str(first), "--max-worker-port", str(first + WORKER_PORTS - 1)]
         if i == 0:
             args += ["--head", "--temp-dir", self.dir, "--include-dashboard", "false"]

@@ -24,6 +24,7 @@ import os
 import pickle
 import socket
 import sys
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -213,6 +214,10 @@ class _Stream:
             while self.left:
                 # placements first: a worker that has just been placed gets its tasks at once
                 waiting = [s.hello for s in self.slots if s.hello is not None] + list(self.running)
+                if not waiting and self.head_down_since is not None:  # held back: until it answers or is lost
+                    time.sleep(0.5)
+                    self._watch()
+                    continue
                 if not waiting:
                     self._no_workers()
                 ready, _ = self.ray.wait(waiting, num_returns=1, timeout=1.0)
@@ -259,6 +264,8 @@ class _Stream:
         self._feed(slot)
 
     def _feed(self, slot: _Slot) -> None:
+        if self.head_down_since is not None:  # no new work while the head does not answer: if it is gone,
+            return  # the survivors would otherwise finish the run without it, and its loss go unsaid
         while self.queue and slot.running < self.IN_FLIGHT:
             task = self.queue.popleft()
             self.running[slot.actor.run.remote(self.tasks[task])] = (slot, task)
@@ -315,7 +322,8 @@ class _Stream:
             self.last_head_check = now
             self._check_head(now)
         working = [s for s in self.slots if s.hello is None]
-        for s in [s for s in self.slots if s.hello is not None]:
+        # (not while the head does not answer: killing an actor and reading the free resources wait on it)
+        for s in [s for s in self.slots if s.hello is not None and self.head_down_since is None]:
             if now - s.since > self.ex.place_timeout_s and (working or len(self.slots) > 1):
                 self.slots.remove(s)
                 self.ray.kill(s.actor, no_restart=True)
@@ -329,7 +337,7 @@ class _Stream:
                             "finished is stored: run the same command again to resume.")
 
     def _head_alive_or_raise(self) -> None:
-        while self.head is not None and not _answers(*self.head):
+        while self.head is not None and not _answers(*self.head, self.ray):
             now = time.monotonic()
             self._check_head(now)
             time.sleep(0.5)
@@ -337,8 +345,12 @@ class _Stream:
     def _check_head(self, now: float) -> None:
         if self.head is None:
             return
-        if _answers(*self.head):
-            self.head_down_since = None
+        if _answers(*self.head, self.ray):
+            if self.head_down_since is not None:  # back: the placed workers take work again
+                self.head_down_since = None
+                for s in self.slots:
+                    if s.hello is None:
+                        self._feed(s)
             return
         self.head_down_since = self.head_down_since or now
         if now - self.head_down_since >= self.ex.head_timeout_s:
@@ -386,12 +398,33 @@ def _gcs_address(ray) -> tuple[str, int] | None:
         return None
 
 
-def _answers(host: str, port: int) -> bool:
+def _answers(host: str, port: int, ray=None, timeout: float = 2.0) -> bool:
+    """Whether the head's GCS answers: its port takes a connection and, where this process is joined
+    to it (`ray`), it answers a call of its own (a key lookup) within `timeout`. The port alone is not
+    enough: once the GCS is gone, another process may listen on it."""
     try:
         with socket.create_connection((host, port), timeout=1.0):
-            return True
+            pass
     except OSError:
         return False
+    client = getattr(getattr(getattr(ray, "_private", None), "worker", None), "global_worker", None)
+    client = getattr(client, "gcs_client", None)
+    if client is None:
+        return True
+    got: list[bool] = []
+
+    def ask() -> None:
+        try:
+            client.internal_kv_exists(b"visreach-head-check", b"visreach", timeout=timeout)
+            got.append(True)
+        except Exception:  # noqa: BLE001 - any failure of the call is a head that does not answer
+            got.append(False)
+
+    # in a thread of its own: a call to a GCS that has gone may outlast its timeout inside Ray
+    asker = threading.Thread(target=ask, daemon=True, name="visreach-head-check")
+    asker.start()
+    asker.join(timeout + 1.0)
+    return bool(got) and got[0]
 
 
 def _free(ray) -> str:
