@@ -23,6 +23,7 @@ from test_ray_cluster import TOKEN, _cli, fresh_token  # noqa: E402,F401 - the t
 from visreach.analysis.confirm import confirm_modes  # noqa: E402
 from visreach.analysis.data import from_h5, reference_of  # noqa: E402
 from visreach.analysis.failures import Loops, failure_sets, find_modes  # noqa: E402
+from visreach.analysis.hypotheses import run_hypotheses  # noqa: E402
 from visreach.analysis.verify_explain import explain_findings  # noqa: E402
 from visreach.cli.main import main  # noqa: E402
 from visreach.core.engine import verify  # noqa: E402
@@ -93,13 +94,13 @@ def _stored(folder: Path) -> tuple[dict, dict]:
     return texts, arrays
 
 
-def _sets(spec: Path, run: Path) -> list[str]:
+def _sets() -> list[str]:
     return [a for s in COARSE for a in ("--set", s)]
 
 
 def test_explain_on_two_nodes_gives_the_local_explanations(cluster, camera_run):
     spec, run = camera_run
-    cmd = ["explain", str(spec), "--run", str(run), *_sets(spec, run), "--max-renders", str(RENDERS), "--no-report"]
+    cmd = ["explain", str(spec), "--run", str(run), *_sets(), "--max-renders", str(RENDERS), "--no-report"]
     proc = _cli(cmd + ["--executor", "ray", "--address", cluster.address, "--workers", "2"], cluster.env)
     text, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, text
@@ -107,7 +108,13 @@ def test_explain_on_two_nodes_gives_the_local_explanations(cluster, camera_run):
     remote = _stored(run / "explain")
     shutil.rmtree(run / "explain")
 
-    main(cmd + ["--quiet"])
+    # Here, each mode on its own (`--mode N`, fresh loops), as each task is made on the cluster: the
+    # renderer's pictures depend on what it drew before (explain_tasks.py), so the modes one after
+    # another on one set of loops are not the reference.
+    modes = sorted({j["mode"] for j in remote[0].values()})
+    assert len(modes) >= 2, modes  # side by side on the two workers
+    for m in modes:
+        main(cmd + ["--mode", str(m), "--quiet"])
     local = _stored(run / "explain")
     assert remote[0].keys() == local[0].keys() and len(local[0]) >= 2, sorted(local[0])
     made = [j for j in local[0].values() if "tag" in j]
@@ -124,14 +131,17 @@ def test_explain_on_two_nodes_gives_the_local_explanations(cluster, camera_run):
 def test_the_hypotheses_on_two_nodes_are_answered_as_here(cluster, camera_run):
     spec, run = camera_run
     shutil.rmtree(run / "hypotheses", ignore_errors=True)
-    cmd = ["explain", str(spec), "--run", str(run), *_sets(spec, run), "--hypotheses", "--no-report"]
+    cmd = ["explain", str(spec), "--run", str(run), *_sets(), "--hypotheses", "--no-report"]
     proc = _cli(cmd + ["--executor", "ray", "--address", cluster.address, "--workers", "2"], cluster.env)
     text, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, text
     assert f"hypotheses: 2 to test, one a task on Ray at {cluster.address}" in text, text
     remote = _stored(run / "hypotheses")[0]
     shutil.rmtree(run / "hypotheses")
-    main(cmd + ["--quiet"])
+    loaded = load_spec(spec, COARSE)
+    datas = from_h5(run, loaded)
+    for h in HYPOTHESES:  # each on its own, as each task is made (see above)
+        run_hypotheses(loaded, datas, run, log=lambda m: None, only=[h["name"]])
     local = _stored(run / "hypotheses")[0]
     assert sorted(local) == ["exit-start-2.json", "exit-start.json"]
     assert all(j["renders"] > 0 and j["verdict"] for j in local.values())
@@ -139,8 +149,8 @@ def test_the_hypotheses_on_two_nodes_are_answered_as_here(cluster, camera_run):
 
 
 def test_verifys_explanations_on_two_nodes_are_the_local_ones(cluster, camera_run, tmp_path):
-    """verify's explanations (report.explain.budget) of the confirmed modes, a mode a task, one after
-    another: the same splits, explanations and renders as here."""
+    """verify's explanations (report.explain.budget), a mode a task: the same split, explanations and
+    renders as here."""
     spec, run = camera_run
     loaded = load_spec(spec, COARSE)
     datas = from_h5(run, loaded)
@@ -153,7 +163,12 @@ def test_verifys_explanations_on_two_nodes_are_the_local_ones(cluster, camera_ru
         confirm_modes(sets, datas, loops, log=lambda m: None)
     finally:
         loops.close()
-    assert any(fs.status(m.id) == "confirmed" for fs in sets for m in fs.modes)
+    confirmed = [(fs.key, m.id) for fs in sets for m in fs.modes if fs.status(m.id) == "confirmed"]
+    assert confirmed
+    # one mode (its split and each sub-mode's explanation), so that here it starts from fresh loops as
+    # its task does there (see above)
+    for fs in sets:
+        fs.confirmations = {k: c for k, c in fs.confirmations.items() if (fs.key, k) == confirmed[0]}
     budget = loaded.base.spec.report.explain.budget.model_copy(update={"renders": 2 * RENDERS, "seconds": None})
 
     def explained(folder: Path, executor=None) -> tuple[dict, list]:

@@ -9,7 +9,9 @@ same rollouts in the same order on the same closed loops):
 - verify's explanations (verify_explain.py): one mode, its split and the explanations of its
   sub-modes, a task; the modes go one after another, since each gets a share of what the ones
   before it left.
-A worker opens each variant's closed loop when a task first needs it and keeps it for the next task.
+A task opens each variant's closed loop when it first needs it and closes them all when it is done,
+so that it starts from fresh renderers on whichever worker it lands: it is made as `explain --mode N`
+(or one hypothesis, or one mode of verify's) makes it alone in a process of its own.
 What a task would write (an explanation's JSON and arrays, a split, an answer) travels back with its
 log lines and is written by the caller, in the run folder, as it comes: nothing is written on the
 other nodes, and an interrupted run keeps what finished.
@@ -83,12 +85,20 @@ class _Worker:
             pin_to_core(rank)
             if "torch" in sys.modules:
                 sys.modules["torch"].set_num_threads(1)
-        self.job, self.loops = job, Loops(job.datas)
+        self.job = job
 
     def run(self, task):
         index, (kind, args) = task
         lines: list[str] = []
-        got = getattr(self, "_" + kind)(*args, log=lines.append)
+        # Closed loops of its own for each task: the renderer's pictures have been seen to depend on
+        # what it drew before (an explanation made after another mode's differed in a control
+        # rollout from the same made first), so a task starts from a fresh renderer wherever it runs,
+        # as `explain --mode N` does here.
+        self.loops = Loops(self.job.datas)
+        try:
+            got = getattr(self, "_" + kind)(*args, log=lines.append)
+        finally:
+            self.loops.close()
         return index, (got, lines)
 
     def _mode(self, fs, mode, starts, options, fill_variant, log):
@@ -121,7 +131,6 @@ class _Worker:
     def close(self) -> float:
         from ..core.sampling.worker import peak_rss_mb
 
-        self.loops.close()
         return peak_rss_mb()
 
 
