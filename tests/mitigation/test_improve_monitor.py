@@ -16,7 +16,7 @@ from visreach.mitigation.improve import Options, improve
 
 GRID = ["system.states.px.points=21", "system.states.py.points=5", "system.states.theta.points=21",
         "system.states.v.points=3", "analysis.sample_points.px=7", "analysis.sample_points.py=3",
-        "analysis.sample_points.theta=7"]
+        "analysis.sample_points.theta=7", "analysis.sampling.mode=uniform", "analysis.horizon=8"]
 
 
 @pytest.fixture(scope="module")

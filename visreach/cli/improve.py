@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import click
@@ -62,6 +63,7 @@ def improve(spec, run, rounds, out, variant, mode, labels, samples, sampling, ex
     from ..core.errors import UserError
     from ..core.lock import RunLock
     from ..core.signals import sigterm_as_interrupt
+    from .. import api
     from ..mitigation.improve import Options, check, improve as run_improve, table
 
     if rounds < 1:  # before the run is read
@@ -84,7 +86,8 @@ def improve(spec, run, rounds, out, variant, mode, labels, samples, sampling, ex
     with RunLock(out_dir), sigterm_as_interrupt():
         try:
             summary = run_improve(loaded, run_dir, out_dir, rounds, options, certify=certify, workers=workers,
-                                  report=write_report, log=logger(quiet), reporter=reporter(quiet))
+                                  verify=partial(api.verify, report=write_report), log=logger(quiet),
+                                  reporter=reporter(quiet))
         except KeyboardInterrupt as exc:
             click.echo(f"\ninterrupted: finished rounds are kept in {out_dir} (and a round's finished steps); "
                        "run the same command again to resume", err=True)

@@ -194,10 +194,12 @@ def check(loaded: LoadedSpec, run: Path, rounds: int, options: Options) -> tuple
 
 
 def improve(loaded: LoadedSpec, run: Path, out: Path, rounds: int, options: Options, certify=None,
-            workers: int | None = None, report: bool = False, log: Callable[[str], None] = print,
+            workers: int | None = None, verify: Callable | None = None, log: Callable[[str], None] = print,
             reporter=None) -> dict:
     """Run rounds 1..`rounds` (those finished are kept), write `out`/improve.json and the figure; return the
-    summary. `certify`: an analysis.certify.Options to certify each round's tube with, or None."""
+    summary. `certify`: an analysis.certify.Options to certify each round's tube with, or None.
+    `verify(spec, out, workers=, variants=, log=, reporter=)` re-verifies a round (default: results
+    only, core.engine.verify; the CLI passes one that writes the report too)."""
     from ..core.run_identity import check_run_folder
 
     run, out = Path(run), Path(out)
@@ -234,7 +236,7 @@ def improve(loaded: LoadedSpec, run: Path, out: Path, rounds: int, options: Opti
         else:
             started = time.perf_counter()
             finished = _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certify, key,
-                              workers, report, log, reporter)
+                              workers, verify or _results_only, log, reporter)
             derived = load_spec(folder / round_spec.FILE)
             log(f"improve: round {k} done in {time.perf_counter() - started:.1f} s")
         records.append(finished)
@@ -267,9 +269,14 @@ def _finished(folder: Path, key: str) -> dict | None:
     return record
 
 
-def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certify, key, workers, report, log,
+def _results_only(spec, out, workers=None, variants=None, log=print, reporter=None):
+    from ..core.engine import verify
+
+    return verify(spec, out, workers, variants, reporter, log=log)
+
+
+def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certify, key, workers, verify, log,
            reporter) -> dict:
-    from ..api import verify
     from ..analysis.data import from_h5
     from . import dataset, leakage
 
@@ -342,8 +349,7 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
     # 4. re-verify on round 0's grid
     t = time.perf_counter()
     log(f"improve: round {k}: verifying {', '.join(plan.verified)} of {path}")
-    verify(derived, folder / "run", workers=workers, variants=list(plan.verified), report=report, log=log,
-           reporter=reporter)
+    verify(derived, folder / "run", workers=workers, variants=list(plan.verified), log=log, reporter=reporter)
     times["verify_s"] = round(time.perf_counter() - t, 1)
     if certify is not None:
         t = time.perf_counter()

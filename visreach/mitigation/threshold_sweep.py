@@ -314,12 +314,3 @@ def write_record(record: dict, path: Path) -> None:
 
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     atomic_write(Path(path), json.dumps(record, indent=2) + "\n")
-
-
-def read_record(path: Path) -> dict | None:
-    """A sweep record written by `sweep`, or None where there is none or it cannot be read."""
-    try:
-        record = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
-    return record if isinstance(record, dict) and isinstance(record.get("points"), list) else None

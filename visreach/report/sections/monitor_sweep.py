@@ -3,6 +3,7 @@ holds RUN/monitor-sweep/VARIANT.json for a monitored variant of this run (mitiga
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from .. import html as H
@@ -68,9 +69,17 @@ def _current(record: dict, d) -> str | None:
     return None
 
 
-def build(ctx) -> list:
-    from ...mitigation.threshold_sweep import read_record
+def read_record(path: Path) -> dict | None:
+    """A record written by `visreach sweep-monitor` (the report reads the file, it does not run the
+    sweep), or None where there is none or it cannot be read."""
+    try:
+        record = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) and isinstance(record.get("points"), list) else None
 
+
+def build(ctx) -> list:
     book = Sketchbook(ctx.log)
     parts, out = [], {}
     for name, d in ctx.datas.items():
