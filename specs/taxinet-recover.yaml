@@ -41,6 +41,8 @@ policy:
       type: tiny-taxinet
       config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
     classifier: models/taxinet_monitor_heldout.pt
+    # from the closed-loop sweep (`visreach sweep-monitor`, coarse uniform run at 40 s): 1.9% false fires
+    # on the safe states at 5 m/s, 99.5% of the vision-induced cells removed; 0.995 fired on 2.7%
     threshold: 0.999
     fallback: {law: {phi: "clip(-2 * he, -30, 30)", a: "2 * (5 - v)"}}
 
