@@ -6,30 +6,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from visreach.core.engine import verify
 from visreach.core.loader import load_spec
 from visreach.core.simulate import ClosedLoop
-from visreach.plugins.policies import monitor_net
+from mitigation_helpers import TAXI_4D, WEAK, px_monitor
 
 SPEC = """\
 visreach: 1
 name: taxi-{name}
-system:
-  states:
-    px:    {{range: [-11, 11], points: 23}}
-    py:    {{range: [100, 250], points: 3}}
-    theta: {{range: [-30, 30], points: 21}}
-    v:     {{range: [0, 5], points: 6}}
-  controls: {{phi: {{}}, a: {{}}}}
-  parameters: {{L: 5.0}}
-  dynamics:
-    px:    v * sin(radians(theta))
-    py:    v * cos(radians(theta))
-    theta: degrees(v / L * tan(radians(phi)))
-    v:     a * (v > 0)
-sensor: {{type: state}}
+""" + TAXI_4D + """\
 policy: {policy}
 failure: abs(px) >= 10
 analysis:
@@ -37,8 +23,6 @@ analysis:
   horizon: 8.0
   solver: {{type: levelset, config: {{accuracy: low}}}}
 """
-# steers too weakly to recover from a large heading towards the edge; holds 5 m/s
-WEAK = '{type: state-feedback, config: {law: {phi: "-0.2 * px - 0.1 * theta", a: "2 * (5 - v)"}}}'
 MONITORED = ('{{type: monitored, config: {{inner: {weak}, classifier: {monitor}, threshold: 0.5, '
              'fallback: {{law: {{phi: "-0.2 * px - 0.1 * theta", a: "{a}"}}}}}}}}')
 SLOW = "2 * (1 - v)"  # down to 1 m/s, steering the same way
@@ -47,17 +31,7 @@ BRAKE = "-3"  # to a stop: v' = a while v > 0
 
 def edge_monitor(path):
     """Fires (score >= 0.5) exactly where |px| > 6.1."""
-    net = monitor_net.MonitorNet(4, 4)
-    with torch.no_grad():
-        for p in net.parameters():
-            p.zero_()
-        net.std.fill_(1.0)
-        net.body[0].weight[0, 0], net.body[0].bias[0] = 1.0, -6.0   # relu(px - 6)
-        net.body[0].weight[1, 0], net.body[0].bias[1] = -1.0, -6.0  # relu(-px - 6)
-        net.body[2].weight[0, :2] = 1.0
-        net.body[4].weight[0, 0], net.body[4].bias[0] = 20.0, -2.0
-    monitor_net.save(path, net, (4,), "hand-set", {})
-    return path
+    return px_monitor(path, edge=6.0, gain=20.0)
 
 
 def solve(tmp_path, name, policy, horizon=8.0):

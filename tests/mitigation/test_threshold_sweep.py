@@ -10,7 +10,6 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from visreach.analysis.data import from_h5
 from visreach.analysis.failures import on_grid
@@ -19,26 +18,12 @@ from visreach.core.errors import UserError
 from visreach.core.loader import load_spec
 from visreach.mitigation.dataset import near_boundary
 from visreach.mitigation.threshold_sweep import sweep
-from visreach.plugins.policies import monitor_net
+from mitigation_helpers import TAXI_4D, WEAK, px_monitor
 
-WEAK = '{type: state-feedback, config: {law: {phi: "-0.2 * px - 0.1 * theta", a: "2 * (5 - v)"}}}'
 SPEC = """\
 visreach: 1
 name: taxi-sweep
-system:
-  states:
-    px:    {{range: [-11, 11], points: 23}}
-    py:    {{range: [100, 250], points: 3}}
-    theta: {{range: [-30, 30], points: 21}}
-    v:     {{range: [0, 5], points: 6}}
-  controls: {{phi: {{}}, a: {{}}}}
-  parameters: {{L: 5.0}}
-  dynamics:
-    px:    v * sin(radians(theta))
-    py:    v * cos(radians(theta))
-    theta: degrees(v / L * tan(radians(phi)))
-    v:     a * (v > 0)
-sensor: {{type: state}}
+""" + TAXI_4D + """\
 policy:
   type: monitored
   config:
@@ -61,16 +46,7 @@ SWEPT = [0.5, 0.8, 0.95, 0.99]
 
 def graded_monitor(path):
     """score = sigmoid(1.5 * (relu(px - 5) + relu(-px - 5)) - 2)."""
-    net = monitor_net.MonitorNet(4, 4)
-    with torch.no_grad():
-        for p in net.parameters():
-            p.zero_()
-        net.body[0].weight[0, 0], net.body[0].bias[0] = 1.0, -5.0
-        net.body[0].weight[1, 0], net.body[0].bias[1] = -1.0, -5.0
-        net.body[2].weight[0, :2] = 1.0
-        net.body[4].weight[0, 0], net.body[4].bias[0] = 1.5, -2.0
-    monitor_net.save(path, net, (4,), "hand-set", {})
-    return path
+    return px_monitor(path, edge=5.0, gain=1.5)
 
 
 def write_spec(tmp, name="spec.yaml", variants=UNMONITORED + IDEAL):
