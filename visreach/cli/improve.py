@@ -81,13 +81,13 @@ def improve(spec, run, rounds, out, variant, mode, labels, samples, sampling, ex
 
         certify = CertifyOptions(epsilon=epsilon, confidence=confidence, seed=seed, tube_samples=tube_samples,
                                  band_samples=band_samples)
-    check(loaded, run_dir, rounds, options)  # refused before the lock makes the folder
+    checked = check(loaded, run_dir, rounds, options)  # refused before the lock makes the folder
     started = time.perf_counter()
     with RunLock(out_dir), sigterm_as_interrupt():
         try:
             summary = run_improve(loaded, run_dir, out_dir, rounds, options, certify=certify, workers=workers,
                                   verify=partial(api.verify, report=write_report), log=logger(quiet),
-                                  reporter=reporter(quiet))
+                                  reporter=reporter(quiet), checked=checked)
         except KeyboardInterrupt as exc:
             click.echo(f"\ninterrupted: finished rounds are kept in {out_dir} (and a round's finished steps); "
                        "run the same command again to resume", err=True)

@@ -57,7 +57,7 @@ class FieldStore:
             directory.mkdir(parents=True, exist_ok=True)
         store = cls(directory / f"field-{fid.key}.h5", plan, n_states, n_controls, tuple(diagnostics), fid.key)
         if store.path.exists():
-            problem = store._problem()
+            problem = store.problem()
             if problem:
                 store._set_aside(problem, log)
         if not store.path.exists():
@@ -66,7 +66,7 @@ class FieldStore:
 
     # --- checking ------------------------------------------------------------------------
 
-    def _problem(self) -> str | None:
+    def problem(self) -> str | None:
         """Why the file cannot serve as this field's store, or None if its layout is right."""
         try:
             with h5py.File(self.path, "r") as fh:

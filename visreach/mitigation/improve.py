@@ -146,11 +146,9 @@ def digest(material: dict) -> str:
 def _differences(stored: dict, current: dict) -> str:
     from ..core.run_identity import differences
 
-    said = []
-    for key in ("options",):
-        a, b = stored.get(key) or {}, current.get(key) or {}
-        said += [f"{key}.{k} is {a.get(k)!r} there, {b.get(k)!r} here" for k in sorted(set(a) | set(b))
-                 if a.get(k) != b.get(k)]
+    a, b = stored.get("options") or {}, current.get("options") or {}
+    said = [f"options.{k} is {a.get(k)!r} there, {b.get(k)!r} here" for k in sorted(set(a) | set(b))
+            if a.get(k) != b.get(k)]
     if stored.get("overrides") != current.get("overrides"):
         said.append(f"the --set values were {' '.join(stored.get('overrides') or []) or 'none'}")
     for name in sorted(set(stored.get("spec", {})) | set(current.get("spec", {}))):
@@ -195,15 +193,16 @@ def check(loaded: LoadedSpec, run: Path, rounds: int, options: Options) -> tuple
 
 def improve(loaded: LoadedSpec, run: Path, out: Path, rounds: int, options: Options, certify=None,
             workers: int | None = None, verify: Callable | None = None, log: Callable[[str], None] = print,
-            reporter=None) -> dict:
+            reporter=None, checked: tuple[dict, Plan] | None = None) -> dict:
     """Run rounds 1..`rounds` (those finished are kept), write `out`/improve.json and the figure; return the
     summary. `certify`: an analysis.certify.Options to certify each round's tube with, or None.
     `verify(spec, out, workers=, variants=, log=, reporter=)` re-verifies a round (default: results
-    only, core.engine.verify; the CLI passes one that writes the report too)."""
+    only, core.engine.verify; the CLI passes one that writes the report too). `checked`: what
+    `check` returned for these arguments, so that round 0's run is not read and checked twice."""
     from ..core.run_identity import check_run_folder
 
     run, out = Path(run), Path(out)
-    datas, plan = check(loaded, run, rounds, options)
+    datas, plan = checked if checked is not None else check(loaded, run, rounds, options)
     material = identity(loaded, datas, plan, options)
     key = digest(material)
     summary_path = out / SUMMARY

@@ -130,7 +130,7 @@ def stored_field(v: Variant, run: Path, recorded: str | None = None) -> dict[str
         raise UserError(f"{path}: variant {v.name}'s field store cannot be read ({exc})") from None
     diagnostics = v.policy.registration.cls.diagnostics_for(v.policy.config)
     store = FieldStore(path, plan, v.grid.ndim, len(v.system.controls), tuple(diagnostics), key)
-    problem = store._problem()
+    problem = store.problem()
     if problem:
         raise UserError(f"{path}: not variant {v.name}'s field store (it {problem})")
     try:
