@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
 
-from .explanation import FolderStore, cache_key, explain_mode, mode_tag, stored
+from .explanation import FolderStore, cache_key, explain_mode, mode_tag, reusable, stored
 from .failures import Loops
 
 
@@ -54,13 +54,7 @@ class _Collect:
 
     def stored(self, tag: str, key: str, options=None) -> dict | None:
         j = self.have.get(tag)
-        if j is None or j.get("key") != key:
-            return None
-        if options is not None and j.get("cut_short"):  # as explanation.stored weighs a larger budget
-            had = j.get("budget") or {}
-            if options.max_renders > had.get("renders", 0) or options.max_seconds > had.get("seconds", 0):
-                return None
-        return copy.deepcopy(j)
+        return copy.deepcopy(j) if j is not None and reusable(j, key, options) else None
 
     def save(self, tag: str, out: dict, arrays: dict) -> None:
         self.saved.append((tag, copy.deepcopy(out), arrays))
@@ -201,11 +195,11 @@ class ExplainOn:
         self.log(f"hypotheses: {len(todo)} to test, one a task{self.executor.where}")
         keys = {i: key for i, _, key in todo}
 
+        from .hypotheses import save_answer
+
         def done(i, j):
             j = j | {"key": keys[i]}
-            folder = self.folder
-            folder.mkdir(parents=True, exist_ok=True)
-            (folder / f"{j['name']}.json").write_text(json.dumps(j, indent=2) + "\n")
+            save_answer(self.folder, j)
             answers[i] = j
 
         self._map([(i, ("hypothesis", (h,))) for i, h, _ in todo], done)

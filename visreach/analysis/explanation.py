@@ -147,13 +147,21 @@ def stored(folder: Path, tag: str, key: str, options: Options | None = None) -> 
         j = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    if j.get("key") != key or not (folder / f"{tag}.npz").exists():
+    if not (folder / f"{tag}.npz").exists():
         return None
+    return j if reusable(j, key, options) else None
+
+
+def reusable(j: dict, key: str, options: Options | None = None) -> bool:
+    """Whether a stored explanation answers for `key`: made with it, and not cut short by a smaller
+    budget than `options` give."""
+    if j.get("key") != key:
+        return False
     if options is not None and j.get("cut_short"):
         had = j.get("budget") or {}
         if options.max_renders > had.get("renders", 0) or options.max_seconds > had.get("seconds", 0):
-            return None
-    return j
+            return False
+    return True
 
 
 class FolderStore:
@@ -167,11 +175,11 @@ class FolderStore:
         return stored(self.folder, tag, key, options)
 
     def save(self, tag: str, out: dict, arrays: dict) -> None:
+        from ..core.files import atomic_write
+
         self.folder.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(self.folder / f"{tag}.npz", **arrays)
-        tmp = self.folder / f".{tag}.json.tmp"
-        tmp.write_text(json.dumps(out, indent=2) + "\n")
-        tmp.replace(self.folder / f"{tag}.json")
+        atomic_write(self.folder / f"{tag}.json", json.dumps(out, indent=2) + "\n")  # last: the JSON says done
 
 
 def mode_tag(fs, mode) -> str:

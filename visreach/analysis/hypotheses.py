@@ -84,6 +84,14 @@ def stored_answer(out: Path, h, key: str | None) -> dict | None:
     return j if key is None or j.get("key") == key else None
 
 
+def save_answer(folder: Path, j: dict) -> None:
+    """Keep an answer in `folder` (RUN/hypotheses/), where `stored_answer` finds it."""
+    from ..core.files import atomic_write
+
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    atomic_write(Path(folder) / f"{j['name']}.json", json.dumps(j, indent=2) + "\n")
+
+
 # --- the set ---------------------------------------------------------------------------------------
 
 def set_nodes(h, grid) -> np.ndarray:
@@ -411,8 +419,7 @@ def run_hypotheses(loaded, datas, out: Path, log=print, reuse: bool = True, only
                 answers.append(None)
                 continue
             j = answer_hypothesis(h, loaded, datas, loops, log=log) | {"key": key}
-            folder.mkdir(parents=True, exist_ok=True)
-            (folder / f"{h.name}.json").write_text(json.dumps(j, indent=2) + "\n")
+            save_answer(folder, j)
             answers.append(j)
         if remote:
             from .explain_tasks import ExplainOn
