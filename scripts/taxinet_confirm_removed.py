@@ -6,6 +6,11 @@ the unmonitored one leaves it.
 
     python scripts/taxinet_confirm_removed.py SPEC RUN_DIR [--variant nominal] [--also slow,ideal]
         [--n 20] [--seconds 40] [--set KEY=VALUE ...]
+
+A retrained network is verified in another run (`visreach improve`'s round-K/run, with its own spec):
+there give that spec and run, `--variant unmonitored`, and the round-0 spec and run as
+`--base-spec`/`--base-run`, whose unmonitored and ideal tubes the removed cells are taken from and whose
+unmonitored loop (the original network) is rolled out beside the retrained one.
 """
 
 import argparse
@@ -29,33 +34,54 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--cells", choices=("removed", "newly"), default="removed",
+                    help="roll out from removed vision-induced cells, or from newly failing ones (more than one cell "
+                         "from the original tube's boundary)")
+    ap.add_argument("--base-spec", help="the spec of the run with the original network (default: SPEC)")
+    ap.add_argument("--base-run", help="that run (default: RUN)")
     args = ap.parse_args()
     loaded = load_spec(args.spec, tuple(args.overrides))
     datas = from_h5(args.run, loaded)
-    base, d = datas["unmonitored"], datas[args.variant]
+    base_loaded = load_spec(args.base_spec, tuple(args.overrides)) if args.base_spec else loaded
+    base_datas = from_h5(args.base_run, base_loaded) if args.base_run else datas
+    base, d = base_datas["unmonitored"], datas[args.variant]
     grid = base.grid
     tube = on_grid(d, grid)
-    removed = base.tube & ~on_grid(datas["ideal"], grid) & ~tube
+    removed = base.tube & ~on_grid(base_datas["ideal"], grid) & ~tube
     removed &= ~near_boundary(base.tube, 1, grid.periodic) & ~near_boundary(tube, 1, grid.periodic)
+    if args.cells == "newly":  # the other way: cells the variant fails from and the original did not
+        removed = tube & ~base.tube & ~near_boundary(base.tube, 1, grid.periodic)
     at5 = np.zeros_like(removed)
     at5[..., -1] = True  # the last speed node: 5 m/s
     pool = np.flatnonzero(removed & at5)
     n = min(args.n, len(pool))
-    print(f"{len(pool)} removed interior cells at 5 m/s; rolling out {n} for {args.seconds:g} s")
+    print(f"{len(pool)} {args.cells} interior cells at 5 m/s; rolling out {n} for {args.seconds:g} s")
     pick = np.sort(np.random.default_rng(args.seed).choice(pool, n, replace=False))
     idx = np.unravel_index(pick, grid.shape)
     x0 = np.stack([grid.axes[k].nodes[idx[k]] for k in range(grid.ndim)], axis=1)
     outcome = {}
-    for name in [args.variant, "unmonitored"] + [a for a in args.also.split(",") if a]:
-        loop = ClosedLoop(loaded.variants[name])
+    # the variant's loop, then the original network's (the base run's unmonitored), then the others
+    loops = [(args.variant, loaded.variants[args.variant])]
+    if args.base_run or args.variant != "unmonitored":
+        loops.append(("unmonitored" if not args.base_run else "original unmonitored", base_loaded.variants["unmonitored"]))
+    loops += [(a, loaded.variants[a]) for a in args.also.split(",") if a]
+    if len(loops) < 2:
+        ap.error("--variant unmonitored: give --base-run (and --base-spec), the run with the original network")
+    for name, variant in loops:
+        loop = ClosedLoop(variant)
         try:
             ro = loop.rollout(x0, args.seconds, 0.1, hold=True, live_only=True)
         finally:
             loop.close()
         outcome[name] = ro
         print(f"{name}: {int(ro.failed.sum())} of {n} fail within {args.seconds:g} s", flush=True)
-    ok = ~outcome[args.variant].failed & outcome["unmonitored"].failed
-    print(f"confirmed removed: {int(ok.sum())} of {n} ({args.variant} safe, unmonitored fails)")
+    original = loops[1][0]
+    if args.cells == "newly":
+        ok = outcome[args.variant].failed & ~outcome[original].failed
+        print(f"confirmed newly failing: {int(ok.sum())} of {n} ({args.variant} fails, {original} safe)")
+    else:
+        ok = ~outcome[args.variant].failed & outcome[original].failed
+        print(f"confirmed removed: {int(ok.sum())} of {n} ({args.variant} safe, {original} fails)")
     for i in range(n):
         cells = " ".join(f"{name} {'fails at %.1f s' % ro.failure_time[i] if ro.failed[i] else 'safe'};"
                          for name, ro in outcome.items())

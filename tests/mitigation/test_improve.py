@@ -17,7 +17,7 @@ from visreach.core.errors import UserError
 from visreach.core.loader import load_spec
 from visreach.core.run_identity import check_run_folder
 from visreach.mitigation import dataset
-from visreach.mitigation.improve import Options, counts, improve
+from visreach.mitigation.improve import Options, counts, improve, table
 
 ARGS = ["--samples", "200", "--epochs", "1", "--workers", "1", "--quiet"]
 # a small certificate (4 rollouts from the tube's complement, 1 from the tube, 1 from the band)
@@ -95,6 +95,11 @@ def test_a_round_records_what_its_files_hold(start, one_round):
     back = counts(after, before, None, None, (False, False, False))
     assert back["newly_failing"] == record["fixed"]
     assert back["newly_failing_far"] == (before & ~after & ~near_boundary_by_hand(after)).sum()
+    # the printed table gives the vision-induced cells removed, apart from every cell that left the tube
+    header, _, line = table(summary["rounds"])[:3]
+    assert "vision-induced removed" in header and "left the tube" in header
+    share = record["vision_induced_removed"] / max(record["vision_induced_round0"], 1)
+    assert f"{record['vision_induced_removed']:,} ({share:.1%})" in line
     # the network was retrained, and its error is measured on held-out records
     rec = json.loads((out / "round-1" / "network.json").read_text())
     assert record["network"]["held_out"] == rec["held_out"] and rec["held_out"]["records"] > 0

@@ -390,8 +390,10 @@ def _write_summary(out: Path, summary: dict) -> None:
 
 def table(records: list[dict]) -> list[str]:
     """The per-round lines the command prints at the end."""
-    rows = [("round", "tube", "vision-induced", "fixed", "newly failing (>1 cell)", "held-out RMSE on failing",
-             "certified")]
+    # "left the tube" counts every cell round 0 failed from, also where the ideal loop fails too; the
+    # vision-induced ones removed are the fix the mitigation is judged by
+    rows = [("round", "tube", "vision-induced", "vision-induced removed", "left the tube", "newly failing (>1 cell)",
+             "held-out RMSE on failing", "certified")]
     for r in records:
         later = r["round"] > 0
         net = r.get("network", {}).get("held_out", {}).get("rmse_on_failing_after")
@@ -402,11 +404,19 @@ def table(records: list[dict]) -> list[str]:
         cert = r.get("certificate")
         rows.append((str(r["round"]), f"{r['tube_fraction']:.2%} ({r['tube_cells']:,})",
                      f"{r['vision_induced']:,}" if "vision_induced" in r else "-",
+                     _removed(r) if later else "-",
                      f"{r['fixed']:,}" if later else "-",
                      f"{r['newly_failing']:,} ({r['newly_failing_far']:,})" if later else "-", error,
                      f"{cert['certified_fraction_of_complement']:.1%}" if cert else "-"))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     return ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+
+
+def _removed(r: dict) -> str:
+    if "vision_induced_removed" not in r:
+        return "-"
+    share = r["vision_induced_removed"] / max(r["vision_induced_round0"], 1)
+    return f"{r['vision_induced_removed']:,} ({share:.1%})"
 
 
 def figure(records: list[dict], path: Path) -> None:
