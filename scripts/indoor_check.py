@@ -356,7 +356,8 @@ def building(args):
     out = {}
     for label, loop in loops.items():
         t = time.perf_counter()
-        r = loop.rollout(start, horizon=loaded.base.spec.analysis.horizon, dt=0.1, hold=True)
+        # live_only: the same outcomes as hold=True, without rendering the rollouts that have ended
+        r = loop.rollout(start, horizon=loaded.base.spec.analysis.horizon, dt=0.1, hold=True, live_only=True)
         crashed = np.isfinite(r.failure_time)
         out[label] = {"reached": float((~r.failed).mean()), "crashed": float(crashed.mean()), "n": int(args.n)}
         row.append(f"{label} reached {(~r.failed).mean():.1%}, crashed {crashed.mean():.1%} "

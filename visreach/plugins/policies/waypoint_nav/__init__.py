@@ -1,6 +1,7 @@
 """The indoor navigation case study's policy (after LB-WayPtNav): a CNN waypoint predictor
 (`network.py`), a third-order spline planner (`spline.py`), the map-aware expert that labels the
-training data (`expert.py`) and the training command (`train.py`).
+training data (`expert.py`), the training command (`train.py`) and its closed-loop data aggregation
+(`dagger.py`: the network's own rollouts in the training buildings, labelled by the expert).
 
 Registers the `waypoint-nav` policy and `expert-waypoint`, its ideal reference, by import path, so
 that registration does not import torch. Retrain the shipped weights with
