@@ -345,7 +345,8 @@ def building(args):
     over = [f"goal=(x - {gx})**2 + (y - {gy})**2 <= 0.3**2", f"policy.config.goal=[{gx}, {gy}]",
             f"variants.ideal.policy.config.goal=[{gx}, {gy}]", f"sensor.config.layout={rel}",
             f"obstacles.config.layout={rel}", f"variants.ideal.policy.config.layout={rel}",
-            f"system.states.x.range=[{x0}, {x1}]", f"system.states.y.range=[{y0}, {y1}]"]
+            f"system.states.x.range=[{x0}, {x1}]", f"system.states.y.range=[{y0}, {y1}]",
+            "report.hypotheses=[]"]  # their boxes lie in the office, outside another building's range
     if args.weights:
         over.append(f"policy.config.weights={args.weights}")
     loaded = load_spec(SPEC, args.set + over)
