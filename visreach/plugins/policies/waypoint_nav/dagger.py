@@ -281,6 +281,8 @@ def ship(args, record: dict) -> None:
                        "every_nth_state": args.every, "start_state": f"free, in the train rooms, any heading, "
                        f"v = {V_START}, omega = 0", "horizon_s": HORIZON, "dt_s": DT, "seed": args.seed},
             "rounds": rounds,
+            "held_out_closed_loop_command": "python scripts/indoor_check.py building --layout studio --goal 6 4.5 "
+                                            "--weights WEIGHTS --n 100 --json JSON (per round, --reach ROUND=JSON)",
             "command": "python -m visreach.plugins.policies.waypoint_nav.dagger " + " ".join(sys.argv[1:])}
     args.out.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
     print(f"wrote {args.out} (round {k}) and {args.out.with_suffix('.json')}")
