@@ -345,7 +345,8 @@ def building(args):
     over = [f"goal=(x - {gx})**2 + (y - {gy})**2 <= 0.3**2", f"policy.config.goal=[{gx}, {gy}]",
             f"variants.ideal.policy.config.goal=[{gx}, {gy}]", f"sensor.config.layout={rel}",
             f"obstacles.config.layout={rel}", f"variants.ideal.policy.config.layout={rel}",
-            f"system.states.x.range=[{x0}, {x1}]", f"system.states.y.range=[{y0}, {y1}]"]
+            f"system.states.x.range=[{x0}, {x1}]", f"system.states.y.range=[{y0}, {y1}]",
+            "report.hypotheses=[]"]  # their boxes lie in the office, outside another building's range
     if args.weights:
         over.append(f"policy.config.weights={args.weights}")
     loaded = load_spec(SPEC, args.set + over)
@@ -356,7 +357,8 @@ def building(args):
     out = {}
     for label, loop in loops.items():
         t = time.perf_counter()
-        r = loop.rollout(start, horizon=loaded.base.spec.analysis.horizon, dt=0.1, hold=True)
+        # live_only: the same outcomes as hold=True, without rendering the rollouts that have ended
+        r = loop.rollout(start, horizon=loaded.base.spec.analysis.horizon, dt=0.1, hold=True, live_only=True)
         crashed = np.isfinite(r.failure_time)
         out[label] = {"reached": float((~r.failed).mean()), "crashed": float(crashed.mean()), "n": int(args.n)}
         row.append(f"{label} reached {(~r.failed).mean():.1%}, crashed {crashed.mean():.1%} "
