@@ -183,7 +183,7 @@ def test_bad_inputs_are_refused_before_anything_runs(start, tmp_path, capsys):
     code, said = run(capsys, "improve", SPECS / "taxinet.yaml", "--run", run_dir, "--rounds", "0", "--quiet")
     assert code == 1 and "--rounds: at least 1" in said.err
     code, said = run(capsys, "improve", SPECS / "taxinet.yaml", "--run", run_dir, "--mode", "monitor", "--quiet")
-    assert code == 1 and "not a monitored one" in said.err
+    assert code == 1 and "not a monitored policy" in said.err
     code, said = run(capsys, "improve", SPECS / "taxinet.yaml", "--run", run_dir, "--variant", "ideal", "--quiet")
     assert code == 1 and "has no network to retrain" in said.err
     # a run of another spec

@@ -80,3 +80,19 @@ def test_original_training_data_is_mixed_in_and_checked(camera_run, tmp_path):
     np.savez(tmp_path / "bad.npz", states=rec.states, features=features[:, :10])
     with pytest.raises(UserError, match=r"--original .*do not match this policy's inputs \[128\]"):
         retrain(loaded.base, data, tmp_path / "w.pt", original=tmp_path / "bad.npz", epochs=1, log=quiet)
+
+
+def test_an_original_cache_over_the_cameras_pose_serves_a_spec_with_more_states(tmp_path):
+    """The network's training cache holds the poses the camera sees (px, py, theta); a spec with the speed
+    as a state (taxinet-recover) reads its labels by name, and a cache of neither shape is refused."""
+    from visreach.mitigation.retrain import _original
+
+    rng = np.random.default_rng(0)
+    states, features = rng.normal(size=(20, 3)), rng.normal(size=(20, 128)).astype(np.float32)
+    np.savez(tmp_path / "cache.npz", train_states=states, train_features=features)
+    names, pose = ("px", "py", "theta", "v"), ("px", "py", "theta")
+    x, y = _original(tmp_path / "cache.npz", names, pose, ["px", "theta"], (128,))
+    assert torch.equal(x, torch.as_tensor(features)) and np.allclose(y.numpy(), states[:, [0, 2]])
+    np.savez(tmp_path / "five.npz", states=rng.normal(size=(20, 5)), features=features)
+    with pytest.raises(UserError, match=r"the spec's 4 states \(px, py, theta, v\) or the sensor's 3"):
+        _original(tmp_path / "five.npz", names, pose, ["px", "theta"], (128,))

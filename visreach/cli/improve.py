@@ -26,7 +26,7 @@ _EPS = click.FloatRange(min=0, max=1, min_open=True, max_open=True)
               help="Retrain the network, retrain a monitored policy's monitor, or both.")
 @click.option("--labels", default="", metavar="NAME",
               help="--mode monitor/both: the variant with the watched policy alone, whose tube labels the data "
-                   "(default: unmonitored).")
+                   "(default: the variant running the watched policy alone, with the same sensor and grids).")
 @click.option("--samples", type=click.IntRange(2, 10_000_000), default=2000, show_default=True,
               help="Data set records per round.")
 @click.option("--sampling", type=click.Choice(["balanced", "stratified"]), default="balanced", show_default=True,

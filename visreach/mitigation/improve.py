@@ -31,6 +31,7 @@ from ..core.errors import UserError
 from ..core.files import atomic_write
 from ..core.loader import BASE_VARIANT, LoadedSpec, load_spec
 from . import round_spec
+from .watched import check_monitored, check_watched, watched_variant
 
 MODES = ("retrain", "monitor", "both")
 SUMMARY = "improve.json"
@@ -43,7 +44,7 @@ FORMAT = 1
 class Options:
     variant: str = BASE_VARIANT  # whose network (or monitor) is improved
     mode: str = "retrain"  # retrain the network, train the monitor, or both
-    labels: str = ""  # monitor, both: the variant whose tube labels the data ("" for unmonitored)
+    labels: str = ""  # monitor, both: the variant whose tube labels the data ("": the one running the watched policy alone)
     samples: int = 2000  # data set records per round
     sampling: str = "balanced"
     exclude_band: int = 1
@@ -76,20 +77,19 @@ def make_plan(loaded: LoadedSpec, datas: dict, options: Options, run: Path) -> P
     policy = loaded.variants[v].spec.policy.type
     labels = v
     if options.mode in ("monitor", "both"):
-        if policy != "monitored":
-            raise UserError(f"--mode {options.mode}: variant {v!r}'s policy is {policy!r}, not a monitored one; "
-                            "train a monitor for a spec whose policy is `monitored` (its fallback declared, as in "
-                            "specs/taxinet-recover.yaml), or use --mode retrain")
-        labels = options.labels or "unmonitored"
-        if labels not in loaded.variants:
-            raise UserError(f"--labels: the monitor learns where the watched policy alone fails, from the tube of a "
-                            f"variant with that policy; the spec has no variant {labels!r} "
-                            f"(variants: {', '.join(loaded.variants)})")
-        inner = loaded.variants[v].spec.policy.config.get("inner")
-        own = loaded.variants[labels].spec.policy.model_dump(mode="json")
-        if inner != {"type": own["type"], "config": own["config"]}:
-            raise UserError(f"--labels {labels}: its policy is not the policy variant {v!r} watches (its inner "
-                            "one), so its tube does not say where that policy fails")
+        check_monitored(loaded, v, "--variant",
+                        f"--mode {options.mode} trains a monitor for a spec whose policy is `monitored` (its fallback "
+                        "declared, as in specs/taxinet-recover.yaml); or use --mode retrain")
+        if not options.labels:  # the variant that runs the watched policy alone, as the threshold sweep finds it
+            labels = watched_variant(loaded, v, hint="the monitor learns where the watched policy alone fails from "
+                                                     "its tube, or name one with --labels")
+        else:
+            labels = options.labels
+            if labels not in loaded.variants:
+                raise UserError(f"--labels: the monitor learns where the watched policy alone fails, from the tube of "
+                                f"a variant with that policy; the spec has no variant {labels!r} "
+                                f"(variants: {', '.join(loaded.variants)})")
+            check_watched(loaded, v, labels, "--labels")
     elif options.labels:
         raise UserError("--labels: only with --mode monitor or both (retraining learns from the variant's own tube)")
     elif policy == "monitored":

@@ -70,7 +70,8 @@ def retrain(variant: Variant, data: Path, out: Path, original: Path | None = Non
         ys.append(torch.as_tensor(records.states[~fails][:, cols], dtype=torch.float32))
         n_orig = 0
         if original is not None:
-            xo, yo = _original(original, records.names, cols, x_fail.shape[1:])
+            xo, yo = _original(original, records.names, variant.system.depends_on,
+                               [mapping[e] for e in estimates], x_fail.shape[1:])
             xs.append(xo)
             ys.append(yo)
             n_orig = len(yo)
@@ -130,9 +131,11 @@ def _subset(records: dataset.Records, keep: np.ndarray) -> dataset.Records:
                    split=records.split[keep])
 
 
-def _original(path: Path, names, cols, feature_shape):
+def _original(path: Path, names, pose, labels, feature_shape):
     """A training cache: an npz with `states` and `features` (or the `train_` ones that the TinyTaxiNet
-    training command writes with --data)."""
+    training command writes with --data). Its states are the spec's (`names`) or the sensor's pose
+    columns (`pose`, as a network's training cache holds them: a spec may add states the camera does not
+    see, such as the speed); `labels` are the states the network estimates."""
     import torch
 
     try:
@@ -141,10 +144,13 @@ def _original(path: Path, names, cols, feature_shape):
             states, features = z[f"{prefix}states"], z[f"{prefix}features"]
     except (OSError, KeyError, ValueError) as exc:
         raise UserError(f"--original {path}: not a training cache with states and features ({exc})") from None
-    if tuple(features.shape[1:]) != tuple(feature_shape) or states.shape[1] != len(names):
+    columns = next((list(c) for c in (names, pose) if states.ndim == 2 and states.shape[1] == len(c)), None)
+    if tuple(features.shape[1:]) != tuple(feature_shape) or columns is None or any(n not in columns for n in labels):
         raise UserError(f"--original {path}: its features {list(features.shape[1:])} and states "
-                        f"{states.shape[1]} do not match this policy's inputs {list(feature_shape)} and "
-                        f"the spec's {len(names)} states")
+                        f"{list(states.shape[1:])} do not match this policy's inputs {list(feature_shape)} and "
+                        f"the spec's {len(names)} states ({', '.join(names)}) or the sensor's {len(pose)} "
+                        f"({', '.join(pose)})")
+    cols = [columns.index(n) for n in labels]
     return torch.as_tensor(features, dtype=torch.float32), torch.as_tensor(states[:, cols], dtype=torch.float32)
 
 

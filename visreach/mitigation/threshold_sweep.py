@@ -26,10 +26,10 @@ import numpy as np
 
 from ..core.errors import UserError
 from ..core.loader import LoadedSpec, Variant
+from .watched import check_monitored, watched_variant
 
 Log = Callable[[str], None]
 SMALL_AXIS = 16  # a non-pose axis with at most this many nodes gets a false-fire rate per node
-MONITORED = "monitored"
 
 
 @dataclass(frozen=True)
@@ -64,35 +64,11 @@ def default_thresholds(run_threshold: float) -> list[float]:
     return sorted(set(t for t in out if run_threshold <= t <= 1.0))
 
 
-def _dump(choice) -> tuple:
-    return choice.name, choice.config.model_dump(mode="json")
-
-
 def inner_variant(loaded: LoadedSpec, name: str) -> str:
-    """The variant that is `name`'s inner policy alone: same policy config, sensor, dynamics, system and
-    grids. A UserError when `name` is not monitored or no variant matches."""
-    v = loaded.variants[name]
-    if v.policy.name != MONITORED:
-        raise UserError(f"--variant {name}: its policy is {v.policy.name!r}, not a monitored policy; the sweep "
-                        "varies a monitor's threshold")
-    inner = v.policy.config.inner
-    want = (inner.type, inner.validated.model_dump(mode="json"))
-    why = []
-    for other in loaded.variants.values():
-        if other.name == name or _dump(other.policy) != want:
-            continue
-        differs = [what for what, same in (
-            ("sensor", _dump(other.sensor) == _dump(v.sensor)), ("dynamics", _dump(other.dynamics) == _dump(v.dynamics)),
-            ("system", other.system == v.system), ("solve grid", other.grid == v.grid),
-            ("sample grid", other.sample_grid == v.sample_grid)) if not same]
-        if not differs:
-            return other.name
-        why.append(f"{other.name} has its policy but another {', '.join(differs)}")
-    raise UserError(
-        f"--variant {name}: no variant of the spec is its inner policy alone ({inner.type} with the same config, "
-        "sensor, dynamics and grids)" + (f": {'; '.join(why)}" if why else "")
-        + ". The sweep takes the inner policy's field from such a variant; add one (as `unmonitored` in "
-        "specs/taxinet-recover.yaml), or re-verify with each threshold you want (--set on policy.config.threshold)")
+    """The variant that is `name`'s inner policy alone (watched.watched_variant), for the sweep."""
+    check_monitored(loaded, name, "--variant", "the sweep varies a monitor's threshold")
+    return watched_variant(loaded, name, hint="the sweep takes the inner policy's field from it, or re-verify with "
+                                              "each threshold you want (--set on policy.config.threshold)")
 
 
 def _uniform(v: Variant) -> None:
