@@ -1,7 +1,9 @@
 """`visreach explain` in scene parts, on the synthetic `stripe-scene` camera (explain_synth.py): a
 failure caused by one named part (the distractor square: removing it from the scene saves the loop,
 removing any of the five dark markers of its size does not), and one caused by a missing part (the
-centreline stripe out of view), which only the visibility comparison names."""
+centreline stripe out of view), which only the visibility comparison names, proved by rollouts of the
+safe neighbours with the stripe removed from the scene (they fail; without a marker they do not). Then
+the proof's rule on hand-given outcomes, and the bound on a control part's area."""
 
 import json
 
@@ -22,6 +24,13 @@ def part_run(plugins, tmp_path_factory):  # noqa: F811
 def missing_run(plugins, tmp_path_factory):  # noqa: F811
     """No distractor (it is drawn in the ground's colour); the stripe leaves the view beyond 6 m."""
     return _run(tmp_path_factory, "missing", S.spec_text(sensor="stripe-scene", camera="{brightness: 40, view_m: 6.0}"))
+
+
+@pytest.fixture(scope="module")
+def missing_run_again(plugins, tmp_path_factory):  # noqa: F811
+    """The same scene in a run folder of its own (its explanations are made afresh, with a small budget)."""
+    return _run(tmp_path_factory, "missing-again", S.spec_text(sensor="stripe-scene",
+                                                               camera="{brightness: 40, view_m: 6.0}"))
 
 
 def _explained(run) -> list[dict]:
@@ -72,6 +81,128 @@ def test_a_failure_from_a_missing_part_is_named_by_visibility(missing_run, capsy
         assert vis["verdict"].startswith("the centreline stripe is in view in ")
         assert "of the failing frames and 100% of the safe neighbours'" in vis["verdict"]
         assert vis["verdict"] in j["verdicts"]
+        # proved: the safe neighbours, re-rendered without the stripe, fail; without a marker they do not
+        assert vis["proved"] and vis["proved_part"] == "centreline stripe", vis["verdict"]
+        (proof,) = vis["proofs"]
+        assert proof["missing"] and proof["rule"] == "proved" and proof["neighbours"] == len(vis["neighbours"])
+        fails = [r["failed"] for r in proof["removed"]]
+        assert 2 * sum(fails) > len(fails)
+        assert len(proof["controls"]) == 5 and {c["part"] for c in proof["controls"]} <= MARKERS | {"distractor square"}
+        for c in proof["controls"]:
+            assert not any(r["failed"] for r in c["outcomes"]) and 0.1 <= c["ratio"] <= 10
+        assert (f"; proved: with the centreline stripe removed from the scene, {sum(fails)} of the {len(fails)} safe "
+                "neighbours fail; removing any of 5 control parts of the nearest image area fails none (the ") \
+            in vis["verdict"]
+        kinds = {k["kind"]: k for k in j["kinds"]}
+        assert kinds["visibility"]["names_cause"] and not kinds["scene parts"]["names_cause"]
+        assert j["chosen_kind"] == "visibility" and j["chosen"] == vis["verdict"]
+
+
+def test_a_visibility_finding_the_budget_leaves_unproved_is_evidence_not_the_chosen_cause(missing_run_again, capsys):
+    """The same missing stripe with a render budget that pays for the explanation and the comparison but
+    not for every rollout of the proof: the finding is kept, said to be not proved, and not chosen."""
+    spec, run = missing_run_again
+    out = explain(capsys, spec, run, "--variant", "nominal", "--no-report", "--max-renders", 1400)
+    done = _explained(run)
+    assert done, out
+    for j in done:
+        vis = j["parts"]["visibility"]
+        assert vis["part"] == "centreline stripe" and vis["missing"], vis
+        assert not vis["proved"] and vis["proofs"][-1]["rule"] == "budget", vis
+        assert vis["verdict"].startswith(vis["finding"] + "; not proved: ")
+        assert "the render budget ran out" in vis["verdict"]
+        assert "the render budget ran out during the rollouts that test the visibility" in j["parts"]["notes"]
+        kinds = {k["kind"]: k for k in j["kinds"]}
+        assert not kinds["visibility"]["names_cause"] and kinds["visibility"]["verdict"] == vis["verdict"]
+        assert j["chosen_kind"] != "visibility" and j["chosen"] != vis["verdict"]
+        assert j["cut_short"] and j["renders"] <= 1400
+
+
+def test_the_proof_rule_on_hand_given_outcomes():
+    from visreach.analysis.visibility_proof import CONTROL, NO_CONTROL, NO_EFFECT, PROVED, decide
+
+    # a strict majority of the loops must flip with the part removed, none with any control removed
+    assert decide([True, True, False], {"a": [False] * 3, "b": [False] * 3}) == PROVED
+    assert decide([True], {"a": [False]}) == PROVED  # the one failing loop, saved
+    assert decide([True, False], {"a": [False, False]}) == NO_EFFECT  # 1 of 2 is no majority
+    assert decide([False, False, False], {}) == NO_EFFECT
+    assert decide([], {}) == NO_EFFECT
+    assert decide([True, True, True], {}) == NO_CONTROL  # nothing to weigh it against
+    assert decide([True, True, True], {"a": [False] * 3, "b": [False, True, False]}) == CONTROL
+
+
+def _outcomes(table: dict):
+    """A rollout runner on hand-given outcomes (part removed -> failed per loop), recording the calls."""
+    calls = []
+
+    def run(removed):
+        calls.append(removed[0])
+        return [{"failed": f, "failure_time_s": 2.0 if f else None} for f in table[removed[0]]]
+    return run, calls
+
+
+def test_a_missing_part_is_proved_only_when_the_neighbours_fail_without_it_and_not_without_a_control():
+    from visreach.analysis.visibility_proof import prove_missing
+
+    area = {"centreline": 0.02, "edge": 0.03, "bar": 0.01, "sign": 0.015, "asphalt": 0.6}
+    removable = tuple(area)
+    run, calls = _outcomes({"centreline": [True, True, False], "edge": [False] * 3, "bar": [False] * 3,
+                            "sign": [False] * 3, "asphalt": [True] * 3})
+    got = prove_missing("centreline", [{}] * 3, run, area, removable, 5, 10.0)
+    # the asphalt, 30x the centreline's area, is no control of similar area: the three within 10x are
+    assert got["proved"] and calls == ["centreline", "sign", "edge", "bar"], got
+    assert got["text"] == ("proved: with the centreline removed from the scene, 2 of the 3 safe neighbours fail; "
+                           "removing any of 3 control parts of the nearest image area fails none (the sign, 0.75x its "
+                           "area, the edge, 1.5x its area, the bar, 0.5x its area; no other removable part in view is "
+                           "within 10x its area)")
+    run, calls = _outcomes({"centreline": [True, True, True], "edge": [False, True, False], "sign": [False] * 3})
+    got = prove_missing("centreline", [{}] * 3, run, area, removable, 5, 10.0)
+    assert not got["proved"] and got["rule"] == "control flips" and calls == ["centreline", "sign", "edge"]  # stops there
+    assert got["text"].endswith("but removing the edge (a control part, 1.5x its area) fails 1 of them too")
+    run, calls = _outcomes({"centreline": [False, True, False]})
+    got = prove_missing("centreline", [{}] * 3, run, area, removable, 5, 10.0)
+    assert got["rule"] == "no effect" and calls == ["centreline"]  # no control is rolled out
+    assert got["text"] == ("not proved: with the centreline removed from the scene, 1 of the 3 safe neighbours fail "
+                           "(a majority must)")
+    assert prove_missing("sky", [{}] * 3, run, area, removable, 5, 10.0)["rule"] == "not removable"
+
+
+def test_a_present_part_reuses_the_scene_parts_rollouts_and_spends_what_is_left():
+    from visreach.analysis.visibility_proof import prove_present
+
+    area = {"taxiway": 0.05, "edge": 0.04, "bar": 0.02, "grass": 0.3}
+    known = {"taxiway": {"failed": False, "failure_time_s": None}, "edge": {"failed": True, "failure_time_s": 1.0}}
+    calls, budget = [], [1, 1]
+
+    def run(removed):  # two more rollouts paid for, then the budget is spent
+        calls.append(removed[0])
+        if not budget:
+            return None
+        budget.pop()
+        return {"failed": True, "failure_time_s": 1.5}
+    got = prove_present("taxiway", run, known, area, tuple(area), 5, 10.0)
+    assert got["proved"] and got["reused"] == 2 and calls == ["bar", "grass"], got  # taxiway, edge reused
+    assert got["text"].startswith("proved: removing the taxiway from the scene turns the failure into a success; "
+                                  "removing any of 3 control parts of the nearest image area does not (the edge, ")
+    calls.clear()
+    got = prove_present("taxiway", run, known, area, tuple(area), 5, 10.0)
+    assert not got["proved"] and got["rule"] == "budget" and calls == ["bar"]
+    assert got["text"] == ("not proved: removing the taxiway from the scene turns the failure into a success, but the "
+                           "render budget ran out after 1 of 3 control parts")
+
+
+def test_control_parts_are_within_the_area_bound_and_a_part_with_none_is_not_called_the_cause():
+    from visreach.analysis.parts import PartOptions, controls_for, counterfactuals
+
+    area = {"line": 0.01, "bar": 0.012, "asphalt": 0.43, "sky": 0.2, "sign": 0.05}
+    assert controls_for("line", area, tuple(area), 5) == ["bar", "sign"]  # the asphalt (43x) and sky (20x) are not
+    assert controls_for("line", area, tuple(area), 5, max_ratio=50) == ["bar", "sign", "sky", "asphalt"]
+    rows = [{"part": "line", "area": 0.01, "removal_cut": 1.0}]
+    saved = lambda removed: {"failed": False, "failure_time_s": None}  # noqa: E731
+    cf = counterfactuals(rows, ("line", "asphalt"), 2.0, saved, PartOptions(), {"line": 0.01, "asphalt": 0.43})
+    assert not cf["caused"] and cf["part"] == "line" and cf["controls"] == []
+    assert cf["verdict"] == ("removing the line turns the failure into a success, but no other removable part in view "
+                             "is within 10x its area to compare with: not shown to be the one cause")
 
 
 def test_the_conformance_kit_checks_the_scene_parts_contract():

@@ -5,7 +5,10 @@ here on the start the explanation confirmed, within what is left of its render a
 The chosen verdict is the first kind that names a cause, in this order: a scene part whose removal
 saves the loop (controls do not), an image region whose masking does, the condition whose image
 blended in does (first for a mode where two variants differ), the training data the loop leaves, the
-part the failing loop does not see; else "none of the N kinds tried names a cause".
+part the failing loop does not see (or sees and its safe neighbours do not); else "none of the N kinds
+tried names a cause". Visibility names a cause only where rollouts proved it (visibility_proof.py:
+the part removed from the scene flips the loops, control parts of similar area do not); an unproved
+finding stays in the kinds as evidence, its verdict saying why it is not proved.
 """
 
 from __future__ import annotations
@@ -81,7 +84,7 @@ def kinds_of(out: dict, set_kind: str) -> list[dict]:
         cf = parts.get("counterfactual") or {}
         vis = parts.get("visibility") or {}
         rows.append({"kind": "scene parts", "verdict": cf.get("verdict"), "names_cause": bool(cf.get("caused"))})
-        rows.append({"kind": "visibility", "verdict": vis.get("verdict"), "names_cause": vis.get("part") is not None})
+        rows.append({"kind": "visibility", "verdict": vis.get("verdict"), "names_cause": bool(vis.get("proved"))})
     rows.append({"kind": "occlusion", "verdict": out.get("verdict"), "names_cause": bool(out.get("caused"))})
     cov = out.get("coverage")
     if cov is not None:

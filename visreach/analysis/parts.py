@@ -13,7 +13,12 @@ Three steps, each bounded by the explanation's render budget:
   saves the loop;
 - visibility: the share of the failing loop's frames in which each part is in view, against the same
   share over the nearest grid states outside the tube whose rollouts succeed: a failure caused by
-  something absent shows as a part the safe loops see and the failing one does not.
+  something absent shows as a part the safe loops see and the failing one does not. The finding is
+  then proved or refuted by rollouts with that part removed from the scene (visibility_proof.py).
+
+Control parts are the removable parts in view whose image area is nearest the part's, within
+`area_ratio` of it either way: a part forty times larger is no control "of similar area"; where fewer
+than `controls` are that close, the verdict says so.
 """
 
 from __future__ import annotations
@@ -30,13 +35,15 @@ VISIBLE_SHARE = 0.001  # and at least this share of the image (a few far-off pix
 def visible_pixels(h: int, w: int) -> float:
     return max(VISIBLE_PIXELS, VISIBLE_SHARE * h * w)
 
-CAUSED = ("caused by the {part}: removing it from the scene turns the failure into a success; removing any of "
-          "{n} of the nearest image area does not ({controls})")
+CAUSED = ("caused by the {part}: removing it from the scene turns the failure into a success; removing {controls} "
+          "does not ({said})")
 FRAGILE = ("removing the {part} turns the failure into a success, but so does removing the {control} (a control "
            "part, {ratio:.2g}x its area): no single part explains it")
 NONE_TRIED = ("none of the {n} tried explains it: with each removed from the scene ({parts}), the rollout "
               "still fails")
 ONE_TRIED = "the one part tried, the {part}, does not explain it: with it removed from the scene the rollout still fails"
+NO_CONTROL = ("removing the {part} turns the failure into a success, but no other removable part in view is "
+              "within {ratio:g}x its area to compare with: not shown to be the one cause")
 NO_CANDIDATE = ("no scene part explains it: removing any one of the {n} in view does not cut the policy's "
                 "error at the chosen frames")
 
@@ -64,6 +71,7 @@ class PartOptions:
     controls: int = 5  # control parts of similar image area per part that saves the loop
     neighbours: int = 3  # succeeding neighbours whose frames the visibility compares with
     neighbour_tries: int = 8  # nearest states outside the tube rolled out to find them
+    area_ratio: float = 10.0  # a control part's image area is within this factor of the part's, either way
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -93,11 +101,27 @@ def attribution(parts, dep_states: np.ndarray, images: np.ndarray, states: np.nd
     return rows, labels
 
 
-def controls_for(part: str, area: dict[str, float], removable, k: int, exclude=()) -> list[str]:
-    """The k removable parts in view (area > 0) whose image area is nearest the part's (in ratio)."""
-    pool = [p for p, a in area.items() if a > 0 and p != part and p in removable and p not in exclude]
-    pool.sort(key=lambda p: (abs(math.log(max(area[p], 1e-9) / max(area.get(part, 0.0), 1e-9))), p))
+def controls_for(part: str, area: dict[str, float], removable, k: int, exclude=(),
+                 max_ratio: float = PartOptions.area_ratio) -> list[str]:
+    """The k removable parts in view (area > 0) whose image area is nearest the part's (in ratio), each
+    within `max_ratio` of it either way (fewer than k where fewer are that close)."""
+    own = max(area.get(part, 0.0), 1e-9)
+    gap = {p: abs(math.log(max(a, 1e-9) / own)) for p, a in area.items()
+           if a > 0 and p != part and p in removable and p not in exclude}
+    pool = sorted((p for p, g in gap.items() if g <= math.log(max_ratio) + 1e-12), key=lambda p: (gap[p], p))
     return pool[:k]
+
+
+def controls_text(part: str, controls: list[str], area: dict[str, float], wanted: int,
+                  max_ratio: float) -> tuple[str, str]:
+    """("any of 5 control parts of the nearest image area", "the X, 1.2x its area, ..."), the second
+    saying so where fewer than `wanted` were within `max_ratio` of the part's area."""
+    said = ", ".join(f"the {c}, {area[c] / max(area.get(part, 0.0), 1e-12):.2g}x its area" for c in controls)
+    if len(controls) < wanted:
+        said += f"; no other removable part in view is within {max_ratio:g}x its area"
+    if len(controls) == 1:
+        return "the one control part of similar image area", said
+    return f"any of {len(controls)} control parts of the nearest image area", said
 
 
 def mean_areas(labels: np.ndarray, names) -> dict[str, float]:
@@ -132,7 +156,7 @@ def counterfactuals(rows: list[dict], removable, base_error: float, run, options
             continue
         # any other part may be a control, another candidate too: if removing it saves the loop as well,
         # this part is not the one cause
-        controls = controls_for(part, area, removable, options.controls)
+        controls = controls_for(part, area, removable, options.controls, max_ratio=options.area_ratio)
         saved_by = None
         for c in controls:
             got = run((c,))
@@ -145,10 +169,12 @@ def counterfactuals(rows: list[dict], removable, base_error: float, run, options
                 break
         if out["budget"]:
             break
-        if saved_by is None and controls:
-            said = ", ".join(f"the {c}, {area[c] / max(area.get(part, 0.0), 1e-12):.2g}x its area" for c in controls)
-            out.update(verdict=CAUSED.format(part=part, n=_count(len(controls), "control part"), controls=said),
-                       caused=True, part=part)
+        if not controls:  # it saves the loop, with nothing of similar area to weigh it against
+            out.update(verdict=NO_CONTROL.format(part=part, ratio=options.area_ratio), part=part)
+            return out
+        if saved_by is None:
+            lead, said = controls_text(part, controls, area, options.controls, options.area_ratio)
+            out.update(verdict=CAUSED.format(part=part, controls=lead, said=said), caused=True, part=part)
             return out
         if saved_by is not None:
             out["verdict"] = FRAGILE.format(part=part, control=saved_by,
@@ -225,9 +251,9 @@ class CountedParts:
         return self.parts.observe_without(states, removed)
 
 
-def _outcome(ro) -> dict:
-    ft = float(ro.failure_time[0]) if np.isfinite(ro.failure_time[0]) else None
-    return {"failed": bool(ro.failed[0]), "failure_time_s": ft}
+def _outcome(ro, i: int = 0) -> dict:
+    ft = float(ro.failure_time[i]) if np.isfinite(ro.failure_time[i]) else None
+    return {"failed": bool(ro.failed[i]), "failure_time_s": ft}
 
 
 def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: float, failing_states: np.ndarray,
@@ -254,15 +280,21 @@ def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: 
     log(f"explain: {label}: {len(rows)} scene part(s) in view at the {n_frames} frames; removing "
         + (f"the {rows[0]['part']} cuts the error most ({rows[0]['removal_cut']:.3g} of {base:.3g})" if rows else "none"))
 
-    def run(removed: tuple[str, ...]) -> dict | None:
-        if not budget.allows(steps):
+    def rollout(x: np.ndarray, removed: tuple[str, ...]) -> list[dict] | None:
+        """One batched rollout from each row of x with `removed` left out of every frame; None when the
+        budget cannot pay for every step of every row."""
+        if not budget.allows(steps * len(x)):
             return None
         counter.removed = tuple(removed)
         try:
-            ro = loop.rollout(x0, horizon, dt, hold=True)
+            ro = loop.rollout(x, horizon, dt, hold=True, live_only=len(x) > 1)
         finally:
             counter.removed = ()
-        return _outcome(ro)
+        return [_outcome(ro, i) for i in range(len(x))]
+
+    def run(removed: tuple[str, ...]) -> dict | None:
+        got = rollout(x0, removed)
+        return None if got is None else got[0]
 
     # the failing rollout's frames, labelled: the control parts' areas and the visibility
     fail_labels = None
@@ -279,8 +311,9 @@ def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: 
     tries = neighbours[:options.neighbour_tries]
     safe_labels = None
     found: list[dict] = []
+    names = loop.variant.system.states
     if fail_labels is not None and tries and budget.allows(steps * len(tries) + steps * options.neighbours):
-        xn = np.array([[s[n] for n in loop.variant.system.states] for s in tries])
+        xn = np.array([[s[n] for n in names] for s in tries])
         ro = loop.rollout(xn, horizon, dt, hold=True)
         ok = np.flatnonzero(~ro.failed)[:options.neighbours]
         found = [tries[i] for i in ok]
@@ -296,4 +329,21 @@ def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: 
         vis["neighbours_tried"] = len(tries)
         vis["neighbours"] = found
         out["visibility"] = vis
+        if vis.get("part") is not None:
+            from .visibility_proof import BUDGET, prove, prove_missing, prove_present  # it builds on this module
+
+            # single-part removals from the failing start the scene-parts counterfactual already rolled out
+            known = {t["part"]: t for t in cf["tried"] + cf["controls"]}
+            xf = np.array([[s[n] for n in names] for s in found])
+
+            def attempt(part: str, missing: bool) -> dict:
+                if missing:
+                    return prove_missing(part, found, lambda removed: rollout(xf, removed),
+                                         mean_areas(safe_labels, parts.names), parts.removable, options.controls,
+                                         options.area_ratio)
+                return prove_present(part, run, known, areas, parts.removable, options.controls, options.area_ratio)
+
+            prove(vis, attempt)
+            if any(p["rule"] == BUDGET for p in vis["proofs"]):
+                out["notes"].append("the render budget ran out during the rollouts that test the visibility")
     return out

@@ -18,19 +18,23 @@ def _loaded(spec: str, run_dir: Path, overrides):
     return load_for_run(spec, run_dir, overrides)  # the run's own grid unless --set says otherwise; checked
 
 
-def _mode_id(text: str | None) -> int | None:
+def _mode_id(text: str | None) -> tuple[int | None, str | None]:
+    """(mode number, sub-mode letter or None) from "2", "M2" or "M1a"."""
     if text is None:
-        return None
-    t = text.strip().upper().removeprefix("M")
+        return None, None
+    t = text.strip().removeprefix("M").removeprefix("m")
+    letter = t[-1].lower() if t and t[-1].isalpha() else None
+    t = t[:-1] if letter else t
     if not t.isdigit():
-        raise UserError(f"--mode {text!r}: give a mode's number as the report lists it, e.g. 1 or M1")
-    return int(t)
+        raise UserError(f"--mode {text!r}: give a mode's number as the report lists it, e.g. 1, M1 or M1a")
+    return int(t), letter
 
 
 @click.command()
 @click.argument("spec", type=click.Path(dir_okay=False))
 @click.option("--run", "run", type=click.Path(file_okay=False), help="The verify run folder (default: runs/NAME).")
-@click.option("--mode", "mode", default=None, metavar="ID", help="Only this mode (e.g. 2 or M2; default: every mode).")
+@click.option("--mode", "mode", default=None, metavar="ID", help="Only this mode (e.g. 2 or M2; default: every mode), "
+              "or one sub-mode of a mode verify split by mechanism (e.g. M1a).")
 @click.option("--variant", default=None, help="Only this variant's modes: its vision-induced ones, and those where it fails and a "
               "variant one sensor setting apart does not (default: every variant).")
 @click.option("--fill", type=click.Choice(["background", "blur", "reference"]), default="background", show_default=True,
@@ -79,7 +83,7 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
             raise UserError(f"{option}: no variant named {name!r} (variants: {', '.join(loaded.variants)})")
     if fill_from is not None and fill != "reference":
         raise UserError("--fill-from: only with --fill reference")
-    wanted = _mode_id(mode)
+    wanted, letter = _mode_id(mode)
     where = rollout_executor(executor, address, workers, gpus_per_worker, log)
     datas = from_h5(run_dir, loaded)
     if hypotheses:
@@ -103,9 +107,10 @@ def explain(spec, run, mode, variant, fill, fill_from, frames, patch, max_render
                 continue
             split = stored_split(folder, fs, m)  # verify split it by mechanism: each sub-mode on its own
             if split is not None and split.split:
-                todo += [(fs, s.as_mode(m), [dict(s.start)] + [dict(x) for x in s.starts if x != s.start])
-                         for s in split.submodes if s.confirmed]
-            else:
+                subs = [(fs, s.as_mode(m), [dict(s.start)] + [dict(x) for x in s.starts if x != s.start])
+                        for s in split.submodes if s.confirmed]
+                todo += [t for t in subs if letter is None or t[1].extra.get("submode") == letter]
+            elif letter is None:
                 todo.append((fs, m, candidates(fs, m, TRIES, seed)))  # the report's confirmation rule
     if not todo:
         have = ", ".join(f"{fs.actual} M{m.id}" for fs in sets for m in fs.modes) or "none"

@@ -321,7 +321,7 @@ BACKED_BY = {"scene parts": "proved by rollouts with parts removed from the scen
              "occlusion": "proved by rollouts with the region masked",
              "conditions": "proved by rollouts with the other variant's image blended in",
              "training coverage": "a comparison with the safe neighbours, no counterfactual rollout",
-             "visibility": "a comparison with the safe neighbours, no counterfactual rollout"}
+             "visibility": "proved by rollouts with the part removed from the scene, against control parts"}
 
 
 def chosen_note(kind: str | None) -> str:
