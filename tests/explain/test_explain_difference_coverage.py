@@ -76,5 +76,6 @@ def test_the_chosen_verdicts_note_says_whether_a_rollout_proves_it():
     from visreach.report.attribution import chosen_note
 
     assert chosen_note("scene parts") == " (scene parts: proved by rollouts with parts removed from the scene)"
-    assert chosen_note("visibility") == " (visibility: a comparison with the safe neighbours, no counterfactual rollout)"
+    assert chosen_note("visibility") == (" (visibility: proved by rollouts with the part removed from the scene, "
+                                         "against control parts)")
     assert chosen_note(None) == ""

@@ -68,7 +68,7 @@ def test_the_part_that_causes_the_failure_is_named_and_control_parts_do_not_save
 
 def test_a_failure_from_a_missing_part_is_named_by_visibility(missing_run, capsys):
     spec, run = missing_run
-    out = explain(capsys, spec, run, "--variant", "nominal", "--no-report")
+    out = explain(capsys, spec, run, "--variant", "nominal")
     done = _explained(run)
     assert done, out
     for j in done:
@@ -96,6 +96,9 @@ def test_a_failure_from_a_missing_part_is_named_by_visibility(missing_run, capsy
         kinds = {k["kind"]: k for k in j["kinds"]}
         assert kinds["visibility"]["names_cause"] and not kinds["scene parts"]["names_cause"]
         assert j["chosen_kind"] == "visibility" and j["chosen"] == vis["verdict"]
+    html = (run / "report.html").read_text()
+    assert "(visibility: proved by rollouts with the part removed from the scene, against control parts)" in html
+    assert "Rollouts that test the visibility" in html and "control for the centreline stripe" in html
 
 
 def test_a_visibility_finding_the_budget_leaves_unproved_is_evidence_not_the_chosen_cause(missing_run_again, capsys):
@@ -162,7 +165,7 @@ def test_a_missing_part_is_proved_only_when_the_neighbours_fail_without_it_and_n
     run, calls = _outcomes({"centreline": [False, True, False]})
     got = prove_missing("centreline", [{}] * 3, run, area, removable, 5, 10.0)
     assert got["rule"] == "no effect" and calls == ["centreline"]  # no control is rolled out
-    assert got["text"] == ("not proved: with the centreline removed from the scene, 1 of the 3 safe neighbours fail "
+    assert got["text"] == ("not proved: with the centreline removed from the scene, 1 of the 3 safe neighbours fails "
                            "(a majority must)")
     assert prove_missing("sky", [{}] * 3, run, area, removable, 5, 10.0)["rule"] == "not removable"
 

@@ -65,7 +65,8 @@ def prove_missing(part: str, neighbours: list[dict], run_many: Callable, area: M
                                            f"rollouts without the {part}")
     out["removed"] = got
     fails = [g["failed"] for g in got]
-    lost = f"with the {part} removed from the scene, {sum(fails)} of the {k} safe neighbours fail"
+    lost = (f"with the {part} removed from the scene, {sum(fails)} of the {k} safe neighbours "
+            f"{'fails' if sum(fails) == 1 else 'fail'}")
     if decide(fails, {}) == NO_EFFECT:
         return dict(out, rule=NO_EFFECT, text=f"not proved: {lost} (a majority must)")
     pool = controls_for(part, area, removable, controls, max_ratio=max_ratio)

@@ -299,6 +299,10 @@ def _parts_html(p: dict) -> str:
                        ["part", "image share", "occlusion summed over its pixels", "error cut by removing it"],
                        [[r["part"], f"{r['area']:.1%}", H.fmt(r.get("occlusion")), H.fmt(r.get("removal_cut"))]
                         for r in rows[:12]], num_cols=(1, 2, 3)))
+    tests = _visibility_rollouts(vis)
+    if tests:
+        out.append("<p>Rollouts that test the visibility, every frame re-rendered with one part removed from the "
+                   "scene:</p>" + H.table(["part removed", "role", "loops", "outcome"], tests))
     if vis.get("safe"):
         fail, ok = vis["failing"], vis["safe"]
         gaps = sorted(fail, key=lambda n: (-abs(ok[n] - fail[n]), n))[:6]
@@ -307,6 +311,26 @@ def _parts_html(p: dict) -> str:
                        ["part", "failing frames", "safe neighbours' frames"],
                        [[n, f"{fail[n]:.0%}", f"{ok[n]:.0%}"] for n in gaps], num_cols=(1, 2)))
     return "".join(out)
+
+
+def _visibility_rollouts(vis: dict) -> list[list[str]]:
+    """One row per removal the visibility's proof rolled out: from the safe neighbours (a part the
+    failing loop misses) or from the failing start (a part it sees)."""
+    rows = []
+    for p in vis.get("proofs") or []:
+        if p.get("missing"):
+            k = p.get("neighbours", 0)
+            said = lambda res: f"{sum(r['failed'] for r in res)} of {k} fail"  # noqa: E731
+            if p.get("removed") is not None:
+                rows.append([p["part"], "missing from the failing view", f"{k} safe neighbours", said(p["removed"])])
+            rows += [[c["part"], f"control for the {p['part']}", f"{k} safe neighbours", said(c["outcomes"])]
+                     for c in p.get("controls", [])]
+        else:
+            if p.get("removed") is not None:
+                rows.append([p["part"], "in the failing view", "the failing loop", _fate(p["removed"])])
+            rows += [[c["part"], f"control for the {p['part']}", "the failing loop", _fate(c)]
+                     for c in p.get("controls", [])]
+    return rows
 
 
 def _fate(r: dict) -> str:
