@@ -160,7 +160,8 @@ def test_a_missing_part_is_proved_only_when_the_neighbours_fail_without_it_and_n
                            "within 10x its area)")
     run, calls = _outcomes({"centreline": [True, True, True], "edge": [False, True, False], "sign": [False] * 3})
     got = prove_missing("centreline", [{}] * 3, run, area, removable, 5, 10.0)
-    assert not got["proved"] and got["rule"] == "control flips" and calls == ["centreline", "sign", "edge"]  # stops there
+    assert not got["proved"] and got["rule"] == "control flips"
+    assert calls == ["centreline", "sign", "edge"]  # it stops at the first control that fails a neighbour
     assert got["text"].endswith("but removing the edge (a control part, 1.5x its area) fails 1 of them too")
     run, calls = _outcomes({"centreline": [False, True, False]})
     got = prove_missing("centreline", [{}] * 3, run, area, removable, 5, 10.0)

@@ -112,7 +112,8 @@ def prove_present(part: str, run: Callable, known: Mapping[str, dict], area: Map
         return dict(out, rule=NOT_REMOVABLE, text=f"not proved: the {part} cannot be removed from the scene")
     got = outcome(part)
     if got is None:
-        return dict(out, rule=BUDGET, text=f"not proved: the render budget ran out before the rollout without the {part}")
+        return dict(out, rule=BUDGET,
+                    text=f"not proved: the render budget ran out before the rollout without the {part}")
     out["removed"] = got
     if decide([not got["failed"]], {}) == NO_EFFECT:
         return dict(out, rule=NO_EFFECT, text=f"not proved: with the {part} removed from the scene the failing loop "
