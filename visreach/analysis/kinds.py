@@ -2,13 +2,14 @@
 parts (explanation.py, parts.py), training coverage (coverage.py) and conditions (conditions.py), run
 here on the start the explanation confirmed, within what is left of its render and time budget.
 
-The chosen verdict is the first kind that names a cause, in this order: a scene part whose removal
-saves the loop (controls do not), an image region whose masking does, the condition whose image
-blended in does (first for a mode where two variants differ), the training data the loop leaves, the
-part the failing loop does not see (or sees and its safe neighbours do not); else "none of the N kinds
-tried names a cause". Visibility names a cause only where rollouts proved it (visibility_proof.py:
-the part removed from the scene flips the loops, control parts of similar area do not); an unproved
-finding stays in the kinds as evidence, its verdict saying why it is not proved.
+The chosen verdict is the first kind that names a cause, in this order: those in the scene's own words
+and proved by a rollout first: a scene part whose removal saves the loop (controls do not), a proved
+visibility finding (the part the failing loop does not see, or sees and its safe neighbours do not:
+visibility_proof.py, the part removed from the scene flips the loops, control parts of similar area do
+not), the condition whose image blended in saves it (first of all for a mode where two variants differ);
+then an image region whose masking saves it (a pixel box, proved but not in the scene's words); last the
+training data the loop leaves (not proved by a rollout); else "none of the N kinds tried names a cause".
+An unproved visibility finding stays in the kinds as evidence, its verdict saying why it is not proved.
 """
 
 from __future__ import annotations
@@ -97,8 +98,8 @@ def kinds_of(out: dict, set_kind: str) -> list[dict]:
     return rows
 
 
-ORDER = {"vision": ("scene parts", "occlusion", "conditions", "training coverage", "visibility"),
-         "difference": ("conditions", "scene parts", "occlusion", "training coverage", "visibility")}
+ORDER = {"vision": ("scene parts", "visibility", "conditions", "occlusion", "training coverage"),
+         "difference": ("conditions", "scene parts", "visibility", "occlusion", "training coverage")}
 
 
 def chosen_kind(kinds: list[dict], set_kind: str) -> str | None:
