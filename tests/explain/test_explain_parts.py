@@ -171,6 +171,26 @@ def test_a_missing_part_is_proved_only_when_the_neighbours_fail_without_it_and_n
     assert prove_missing("sky", [{}] * 3, run, area, removable, 5, 10.0)["rule"] == "not removable"
 
 
+def test_a_part_also_missing_from_the_failing_view_is_a_co_suspect_not_a_control():
+    """Morning M1a of the shipped run: the failing loop sees neither the right edge line nor the aiming-point
+    bar its neighbours see; removing the bar breaks the neighbours too, but that does not count against the
+    edge line: the bar is another missing part, not a part both loops see."""
+    from visreach.analysis.visibility_proof import co_suspects, prove_missing
+
+    vis = {"failing": {"edge": 0.0, "bar": 0.0, "lights": 1.0, "centreline": 0.0, "sky": 1.0},
+           "safe": {"edge": 1.0, "bar": 0.95, "lights": 0.65, "centreline": 0.36, "sky": 1.0}}
+    assert co_suspects(vis, missing=True) == ("edge", "bar")  # the centreline's 36 points are under the gap
+    assert co_suspects(vis, missing=False) == ()  # the lights' 35 points the other way too
+    area = {"edge": 0.02, "bar": 0.03, "lights": 0.01, "centreline": 0.015}
+    run, calls = _outcomes({"edge": [True] * 3, "bar": [True] * 3, "lights": [False] * 3, "centreline": [False] * 3})
+    got = prove_missing("edge", [{}] * 3, run, area, tuple(area), 5, 10.0, co_suspects(vis, True))
+    assert got["proved"] and "bar" not in calls and calls == ["edge", "centreline", "lights"], got
+    assert got["text"].endswith("(not used as controls, being out of the failing view too: the bar)")
+    run, calls = _outcomes({"edge": [True] * 3, "bar": [True] * 3, "lights": [False] * 3, "centreline": [False] * 3})
+    without = prove_missing("edge", [{}] * 3, run, area, tuple(area), 5, 10.0)  # as before: the bar a control
+    assert not without["proved"] and without["rule"] == "control flips" and calls == ["edge", "centreline", "bar"]
+
+
 def test_a_present_part_reuses_the_scene_parts_rollouts_and_spends_what_is_left():
     from visreach.analysis.visibility_proof import prove_present
 

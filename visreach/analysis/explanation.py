@@ -35,7 +35,7 @@ from .trajectories import DEFAULT_DT, is_image, open_loop
 
 # 2: scene parts; 3: frames before the point of no return; 4: coverage and conditions; 5: visibility
 # proved by rollouts, control parts within a bound on their area ratio
-EXPLAIN_VERSION = 6
+EXPLAIN_VERSION = 7
 # a difference mode's own version (vision modes' stored explanations stay valid): 1: training coverage too
 DIFFERENCE_VERSION = 1
 CAUSED = "caused by region {r}: masking it turns the failure into a success"

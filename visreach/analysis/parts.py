@@ -194,7 +194,10 @@ def in_view(labels: np.ndarray, names) -> dict[str, float]:
     return {name: float(((labels == k).sum(axis=(1, 2)) >= least).sum() / t) for k, name in enumerate(names)}
 
 
-def visibility(names, failing: np.ndarray, safe: np.ndarray | None, min_gap: float = 0.5) -> dict:
+VISIBILITY_GAP = 0.5  # a part's share of frames in view must differ by this much to be a visibility finding
+
+
+def visibility(names, failing: np.ndarray, safe: np.ndarray | None, min_gap: float = VISIBILITY_GAP) -> dict:
     """Which parts the failing loop's frames show, against the safe neighbours' frames; the verdict
     names the part with the largest difference in either direction when it is at least `min_gap`."""
     fail = in_view(failing, names)
@@ -330,18 +333,20 @@ def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: 
         vis["neighbours"] = found
         out["visibility"] = vis
         if vis.get("part") is not None:
-            from .visibility_proof import BUDGET, prove, prove_missing, prove_present  # it builds on this module
+            from .visibility_proof import BUDGET, co_suspects, prove, prove_missing, prove_present  # builds on this
 
             # single-part removals from the failing start the scene-parts counterfactual already rolled out
             known = {t["part"]: t for t in cf["tried"] + cf["controls"]}
             xf = np.array([[s[n] for n in names] for s in found])
 
             def attempt(part: str, missing: bool) -> dict:
+                suspects = co_suspects(vis, missing)
                 if missing:
                     return prove_missing(part, found, lambda removed: rollout(xf, removed),
                                          mean_areas(safe_labels, parts.names), parts.removable, options.controls,
-                                         options.area_ratio)
-                return prove_present(part, run, known, areas, parts.removable, options.controls, options.area_ratio)
+                                         options.area_ratio, suspects)
+                return prove_present(part, run, known, areas, parts.removable, options.controls, options.area_ratio,
+                                     suspects)
 
             prove(vis, attempt)
             if any(p["rule"] == BUDGET for p in vis["proofs"]):

@@ -14,16 +14,28 @@ tried (2 of 3 neighbours; the one failing loop) and at least one control part wa
 flips any loop. A control that flips even one loop means the loops are fragile to losing a part of that
 size: the part is then not shown to be the cause. The part is tried first (when it flips no majority,
 no control is rolled out), then the controls one by one, stopping at the first that flips a loop.
+
+A control is a part the failing loop and its neighbours see alike. A part whose share of frames in view
+differs as much as the finding's (`co_suspects`: also out of the failing view, or also seen mostly by it)
+is another suspect of the same kind, not a control: removing it says nothing against the part.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 
-from .parts import controls_for, controls_text
+from .parts import VISIBILITY_GAP, controls_for, controls_text
 
 PROVED, NO_EFFECT, NO_CONTROL, CONTROL, BUDGET, NOT_REMOVABLE = (
     "proved", "no effect", "no control", "control flips", "budget", "not removable")
+
+
+def co_suspects(vis: Mapping, missing: bool, min_gap: float = VISIBILITY_GAP) -> tuple[str, ...]:
+    """The parts whose in-view share differs between the failing and the safe frames by `min_gap` or more
+    in the finding's direction (the safe ones see them more, for a missing part; less, for a present one)."""
+    fail, safe = vis.get("failing") or {}, vis.get("safe") or {}
+    sign = 1.0 if missing else -1.0
+    return tuple(n for n in fail if n in safe and sign * (safe[n] - fail[n]) >= min_gap)
 
 
 def decide(by_part: Sequence[bool], by_controls: Mapping[str, Sequence[bool]]) -> str:
@@ -39,6 +51,14 @@ def decide(by_part: Sequence[bool], by_controls: Mapping[str, Sequence[bool]]) -
     return PROVED
 
 
+def _suspects_said(part: str, suspects: Sequence[str], missing: bool) -> str:
+    others = [n for n in suspects if n != part]
+    if not others:
+        return ""
+    how = "out of the failing view too" if missing else "in the failing view and rarely the safe ones' too"
+    return f" (not used as controls, being {how}: {', '.join(f'the {n}' for n in others)})"
+
+
 def _ratio(area: Mapping[str, float], c: str, part: str) -> float:
     return area.get(c, 0.0) / max(area.get(part, 0.0), 1e-12)
 
@@ -50,7 +70,7 @@ def _controls_said(part: str, controls: list[str], area: Mapping[str, float], wa
 
 
 def prove_missing(part: str, neighbours: list[dict], run_many: Callable, area: Mapping[str, float], removable,
-                  controls: int, max_ratio: float) -> dict:
+                  controls: int, max_ratio: float, suspects: Sequence[str] = ()) -> dict:
     """A part the failing loop does not see, tried on the succeeding `neighbours`: `run_many(removed)`
     -> one outcome dict per neighbour ({"failed", "failure_time_s"}), or None when the budget is spent;
     `area`: each part's mean image share over the neighbours' frames (the controls are matched by it)."""
@@ -69,7 +89,7 @@ def prove_missing(part: str, neighbours: list[dict], run_many: Callable, area: M
             f"{'fails' if sum(fails) == 1 else 'fail'}")
     if decide(fails, {}) == NO_EFFECT:
         return dict(out, rule=NO_EFFECT, text=f"not proved: {lost} (a majority must)")
-    pool = controls_for(part, area, removable, controls, max_ratio=max_ratio)
+    pool = controls_for(part, area, removable, controls, exclude=suspects, max_ratio=max_ratio)
     flips: dict[str, list[bool]] = {}
     for c in pool:
         res = run_many((c,))
@@ -82,19 +102,20 @@ def prove_missing(part: str, neighbours: list[dict], run_many: Callable, area: M
             break
     rule = decide(fails, flips)
     out["rule"] = rule
+    also = _suspects_said(part, suspects, True)
     if rule == NO_CONTROL:
         return dict(out, text=f"not proved: {lost}, but no other removable part in view is within {max_ratio:g}x "
-                              "its area to compare with")
+                              f"its area to compare with{also}")
     if rule == CONTROL:
         c = out["controls"][-1]
         return dict(out, text=f"not proved: {lost}, but removing the {c['part']} (a control part, {c['ratio']:.2g}x "
-                              f"its area) fails {sum(flips[c['part']])} of them too")
+                              f"its area) fails {sum(flips[c['part']])} of them too{also}")
     said = _controls_said(part, pool, area, controls, max_ratio, "fails none")
-    return dict(out, proved=True, text=f"proved: {lost}; {said}")
+    return dict(out, proved=True, text=f"proved: {lost}; {said}{also}")
 
 
 def prove_present(part: str, run: Callable, known: Mapping[str, dict], area: Mapping[str, float], removable,
-                  controls: int, max_ratio: float) -> dict:
+                  controls: int, max_ratio: float, suspects: Sequence[str] = ()) -> dict:
     """A part the failing loop sees and its safe neighbours rarely do, removed from the failing loop's
     scene: `run(removed)` -> outcome dict or None when the budget is spent; `known`: outcomes of
     single-part removals already rolled out from the same start (by part), reused; `area`: each part's
@@ -119,7 +140,7 @@ def prove_present(part: str, run: Callable, known: Mapping[str, dict], area: Map
         return dict(out, rule=NO_EFFECT, text=f"not proved: with the {part} removed from the scene the failing loop "
                                               "still fails")
     saved = f"removing the {part} from the scene turns the failure into a success"
-    pool = controls_for(part, area, removable, controls, max_ratio=max_ratio)
+    pool = controls_for(part, area, removable, controls, exclude=suspects, max_ratio=max_ratio)
     flips: dict[str, list[bool]] = {}
     for c in pool:
         res = outcome(c)
@@ -132,15 +153,16 @@ def prove_present(part: str, run: Callable, known: Mapping[str, dict], area: Map
             break
     rule = decide([True], flips)
     out["rule"] = rule
+    also = _suspects_said(part, suspects, False)
     if rule == NO_CONTROL:
         return dict(out, text=f"not proved: {saved}, but no other removable part in view is within {max_ratio:g}x "
-                              "its area to compare with")
+                              f"its area to compare with{also}")
     if rule == CONTROL:
         c = out["controls"][-1]
         return dict(out, text=f"not proved: {saved}, but so does removing the {c['part']} (a control part, "
-                              f"{c['ratio']:.2g}x its area)")
+                              f"{c['ratio']:.2g}x its area){also}")
     said = _controls_said(part, pool, area, controls, max_ratio, "does not")
-    return dict(out, proved=True, text=f"proved: {saved}; {said}")
+    return dict(out, proved=True, text=f"proved: {saved}; {said}{also}")
 
 
 def prove(vis: dict, attempt: Callable[[str, bool], dict]) -> None:
