@@ -59,6 +59,28 @@ def _suspects_said(part: str, suspects: Sequence[str], missing: bool) -> str:
     return f" (not used as controls, being {how}: {', '.join(f'the {n}' for n in others)})"
 
 
+def _try_controls(pool: Sequence[str], roll: Callable, flipped: Callable) -> tuple[dict, list, bool]:
+    """Each control in turn, stopping at the first that flips a loop: `roll(part)` -> its outcome, or None
+    when the budget is spent; `flipped(outcome)` -> per loop whether it flipped. Returns (flips by part,
+    [(part, outcome)] in order, whether the budget ran out)."""
+    flips: dict[str, list[bool]] = {}
+    results = []
+    for c in pool:
+        res = roll(c)
+        if res is None:
+            return flips, results, True
+        results.append((c, res))
+        flips[c] = flipped(res)
+        if any(flips[c]):
+            break
+    return flips, results, False
+
+
+def _not_compared(lead: str, max_ratio: float, also: str) -> str:
+    return (f"not proved: {lead}, but no other removable part in view is within {max_ratio:g}x its area to compare "
+            f"with{also}")
+
+
 def _ratio(area: Mapping[str, float], c: str, part: str) -> float:
     return area.get(c, 0.0) / max(area.get(part, 0.0), 1e-12)
 
@@ -90,22 +112,16 @@ def prove_missing(part: str, neighbours: list[dict], run_many: Callable, area: M
     if decide(fails, {}) == NO_EFFECT:
         return dict(out, rule=NO_EFFECT, text=f"not proved: {lost} (a majority must)")
     pool = controls_for(part, area, removable, controls, exclude=suspects, max_ratio=max_ratio)
-    flips: dict[str, list[bool]] = {}
-    for c in pool:
-        res = run_many((c,))
-        if res is None:
-            return dict(out, rule=BUDGET, text=f"not proved: {lost}, but the render budget ran out after "
-                                               f"{len(flips)} of {len(pool)} control parts")
-        out["controls"].append({"part": c, "ratio": _ratio(area, c, part), "outcomes": res})
-        flips[c] = [r["failed"] for r in res]
-        if any(flips[c]):
-            break
+    flips, results, spent = _try_controls(pool, lambda c: run_many((c,)), lambda res: [r["failed"] for r in res])
+    out["controls"] = [{"part": c, "ratio": _ratio(area, c, part), "outcomes": res} for c, res in results]
+    if spent:
+        return dict(out, rule=BUDGET, text=f"not proved: {lost}, but the render budget ran out after "
+                                           f"{len(flips)} of {len(pool)} control parts")
     rule = decide(fails, flips)
     out["rule"] = rule
     also = _suspects_said(part, suspects, True)
     if rule == NO_CONTROL:
-        return dict(out, text=f"not proved: {lost}, but no other removable part in view is within {max_ratio:g}x "
-                              f"its area to compare with{also}")
+        return dict(out, text=_not_compared(lost, max_ratio, also))
     if rule == CONTROL:
         c = out["controls"][-1]
         return dict(out, text=f"not proved: {lost}, but removing the {c['part']} (a control part, {c['ratio']:.2g}x "
@@ -141,22 +157,16 @@ def prove_present(part: str, run: Callable, known: Mapping[str, dict], area: Map
                                               "still fails")
     saved = f"removing the {part} from the scene turns the failure into a success"
     pool = controls_for(part, area, removable, controls, exclude=suspects, max_ratio=max_ratio)
-    flips: dict[str, list[bool]] = {}
-    for c in pool:
-        res = outcome(c)
-        if res is None:
-            return dict(out, rule=BUDGET, text=f"not proved: {saved}, but the render budget ran out after "
-                                               f"{len(flips)} of {len(pool)} control parts")
-        out["controls"].append(dict(res, part=c, ratio=_ratio(area, c, part)))
-        flips[c] = [not res["failed"]]
-        if flips[c][0]:
-            break
+    flips, results, spent = _try_controls(pool, outcome, lambda res: [not res["failed"]])
+    out["controls"] = [dict(res, part=c, ratio=_ratio(area, c, part)) for c, res in results]
+    if spent:
+        return dict(out, rule=BUDGET, text=f"not proved: {saved}, but the render budget ran out after "
+                                           f"{len(flips)} of {len(pool)} control parts")
     rule = decide([True], flips)
     out["rule"] = rule
     also = _suspects_said(part, suspects, False)
     if rule == NO_CONTROL:
-        return dict(out, text=f"not proved: {saved}, but no other removable part in view is within {max_ratio:g}x "
-                              f"its area to compare with{also}")
+        return dict(out, text=_not_compared(saved, max_ratio, also))
     if rule == CONTROL:
         c = out["controls"][-1]
         return dict(out, text=f"not proved: {saved}, but so does removing the {c['part']} (a control part, "
