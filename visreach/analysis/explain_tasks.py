@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import copy
 import json
-import sys
 import time
 from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
@@ -73,12 +72,9 @@ class _Splits:
 
 class _Worker:
     def __init__(self, job: ExplainJob, rank: int | None):
-        from ..core.sampling.worker import pin_to_core
+        from ..core.sampling.worker import settle_rollout_worker
 
-        if rank is not None:  # as a rollout worker: its own core before a renderer starts, one torch thread
-            pin_to_core(rank)
-            if "torch" in sys.modules:
-                sys.modules["torch"].set_num_threads(1)
+        settle_rollout_worker(rank)
         self.job = job
 
     def run(self, task):

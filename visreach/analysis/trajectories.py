@@ -182,14 +182,9 @@ class SimulateJob:
 
 class _SimulateWorker:
     def __init__(self, job: SimulateJob, rank: int | None):
-        import sys
+        from ..core.sampling.worker import settle_rollout_worker
 
-        from ..core.sampling.worker import pin_to_core
-
-        if rank is not None:  # as a rollout worker: its own core before a renderer starts, one torch thread
-            pin_to_core(rank)
-            if "torch" in sys.modules:
-                sys.modules["torch"].set_num_threads(1)
+        settle_rollout_worker(rank)
         self.job, self.loops = job, {}
 
     def run(self, task):

@@ -185,6 +185,16 @@ def pin_to_core(index: int) -> None:
         pass
 
 
+def settle_rollout_worker(rank: int | None) -> None:
+    """A rollout worker among others on this machine (`rank` not None): its own core before a renderer
+    starts, and one torch thread where torch is loaded (the other workers fill the other cores)."""
+    if rank is None:
+        return
+    pin_to_core(rank)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
 def peak_rss_mb() -> float:
     """This process's peak resident set size, in MB (Linux reports kB, macOS bytes)."""
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
