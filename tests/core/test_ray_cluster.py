@@ -6,6 +6,7 @@ One cluster is up at a time (each test starts its own and always tears it down):
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import secrets
@@ -52,11 +53,19 @@ def fresh_token():
     reset()
 
 
-@pytest.fixture
-def cluster(monkeypatch):
-    with LocalCluster([{"cpus": 1}, {"cpus": 1}], token=TOKEN) as c:
+@contextlib.contextmanager
+def two_nodes():
+    """A two-node cluster whose address and token this process's Ray calls read (the environment), torn
+    down after; the environment is restored."""
+    with pytest.MonkeyPatch.context() as mp, LocalCluster([{"cpus": 1}, {"cpus": 1}], token=TOKEN) as c:
         for k, v in c.env.items():
-            monkeypatch.setenv(k, v)
+            mp.setenv(k, v)
+        yield c
+
+
+@pytest.fixture
+def cluster():
+    with two_nodes() as c:
         yield c
 
 

@@ -18,7 +18,7 @@ import yaml
 ray = pytest.importorskip("ray", reason="Ray is the optional executor: pip install 'visreach[ray]'")
 pytest.importorskip("sapien", reason="the rendering sensor needs the render extra")
 
-from test_ray_cluster import TOKEN, _cli, fresh_token  # noqa: E402,F401 - the token, the CLI, the fixture
+from test_ray_cluster import _cli, fresh_token, two_nodes  # noqa: E402,F401 - the CLI, the token fixture, the cluster
 
 from visreach.analysis.confirm import confirm_modes  # noqa: E402
 from visreach.analysis.data import from_h5, reference_of  # noqa: E402
@@ -29,7 +29,6 @@ from visreach.cli.main import main  # noqa: E402
 from visreach.core.engine import verify  # noqa: E402
 from visreach.core.loader import load_spec  # noqa: E402
 from visreach.core.sampling import RayExecutor  # noqa: E402
-from visreach.testing.ray_cluster import LocalCluster  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -55,9 +54,7 @@ RENDERS = 400  # each explanation's budget (`explain --max-renders`)
 
 @pytest.fixture(scope="module")
 def cluster():
-    with pytest.MonkeyPatch.context() as mp, LocalCluster([{"cpus": 1}, {"cpus": 1}], token=TOKEN) as c:
-        for k, v in c.env.items():
-            mp.setenv(k, v)
+    with two_nodes() as c:
         yield c
 
 

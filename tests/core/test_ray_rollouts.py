@@ -17,7 +17,7 @@ import pytest
 ray = pytest.importorskip("ray", reason="Ray is the optional executor: pip install 'visreach[ray]'")
 pytest.importorskip("sapien", reason="the rendering sensor needs the render extra")
 
-from test_ray_cluster import TOKEN, _cli, fresh_token  # noqa: E402,F401 - the fixture, the token, the CLI
+from test_ray_cluster import _cli, fresh_token, two_nodes  # noqa: E402,F401 - the token fixture, the CLI, the cluster
 
 from visreach.analysis.agreement import measure  # noqa: E402
 from visreach.analysis.certify import Options, certify  # noqa: E402
@@ -27,7 +27,6 @@ from visreach.api import verify  # noqa: E402
 from visreach.core.loader import load_spec  # noqa: E402
 from visreach.core.sampling import RayExecutor  # noqa: E402
 from visreach.report.context import build_context  # noqa: E402
-from visreach.testing.ray_cluster import LocalCluster  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -46,9 +45,7 @@ CERTIFY = {"epsilon": 0.1, "confidence": 0.99, "tube_samples": 0, "band_samples"
 def cluster():
     """One two-node cluster for the module (as test_ray_cluster.py's, which starts one a test): a start
     costs tens of seconds on a loaded machine."""
-    with pytest.MonkeyPatch.context() as mp, LocalCluster([{"cpus": 1}, {"cpus": 1}], token=TOKEN) as c:
-        for k, v in c.env.items():
-            mp.setenv(k, v)
+    with two_nodes() as c:
         yield c
 
 
