@@ -59,11 +59,56 @@ def test_the_part_that_causes_the_failure_is_named_and_control_parts_do_not_save
         assert "removing any of 5 control parts of the nearest image area does not (the " in cf["verdict"]
         assert j["verdicts"][0] == cf["verdict"] and j["parts_caused"]
         assert j["renders"] <= 3000
+        if j["caused"]:  # the proved box, in the scene's words: the parts it shows, recounted from the labels
+            _box_in_parts(j)
+    assert any(j["caused"] for j in done), [j["verdict"] for j in done]
     html = (run / "report.html").read_text()
     assert "caused by the distractor square" in html
     report = json.loads((run / "report.json").read_text())
     rows = [r for r in report["explanations"] if r.get("status") == "explained"]
     assert rows and all(r["verdicts"][0].startswith("caused by the distractor square") for r in rows)
+
+
+def _box_in_parts(j: dict) -> None:
+    import numpy as np
+
+    reg = j["parts"]["region"]
+    x0, y0, x1, y1 = reg["box"]
+    assert reg["box"] == j["region"]
+    states = np.array([[f["state"][n] for n in ("px", "py", "theta")] for f in j["frames"]])
+    labels = S.StripeScene(S.SceneConfig(), None).draw(states)[1][:, y0:y1, x0:x1]
+    counts = {S.PART_NAMES[k]: (labels == k).mean() for k in range(len(S.PART_NAMES))}
+    assert {r["part"]: round(r["share"], 9) for r in reg["shows"]} == {
+        p: round(float(c), 9) for p, c in counts.items() if c >= 0.05}
+    assert reg["shows"][0]["part"] == "distractor square"  # the box is fitted round the square
+    assert reg["removed"] == [r["part"] for r in reg["shows"]]  # every part of this scene is removable
+    if reg["removed"] == ["distractor square"]:  # its own counterfactual's rollout, reused
+        assert reg["outcome"]["failed"] is False
+        assert j["verdict"].endswith("; removing the distractor square from the scene saves it too")
+    assert j["verdict"].startswith(f"caused by region {j['region']}, which shows the distractor square (")
+
+
+def test_a_proved_box_is_said_in_the_parts_it_shows_and_what_removing_them_did():
+    import numpy as np
+
+    from visreach.analysis.perturb import Rect
+    from visreach.analysis.region_parts import removal_text, shown, shows_text
+
+    labels = np.zeros((2, 4, 8), np.int32)
+    labels[:, :, 4:] = 1  # the right half: part 1
+    labels[0, 0, 7] = 2  # one pixel of part 2: under the share that is named
+    rows = shown(labels, ("grass", "edge lights", "sky"), Rect(2, 0, 8, 4))
+    assert [(r["part"], round(r["share"], 4)) for r in rows] == [("edge lights", 0.6458), ("grass", 0.3333)]
+    reg = {"shows": rows, "removed": ["edge lights", "grass"], "outcome": {"failed": True}}
+    assert shows_text(reg) == ", which shows the edge lights (65%) and the grass (33%) at the frames"
+    assert removal_text(reg) == ("; removing the edge lights and the grass from the scene together does not (the loop "
+                                 "still fails): what the policy reacts to is how that part of the image looks, not "
+                                 "whether they are there")
+    assert removal_text(dict(reg, removed=["grass"], outcome={"failed": False})) == (
+        "; removing the grass from the scene saves it too")
+    assert removal_text(dict(reg, removed=[])) == "; the edge lights and the grass cannot be taken out of the scene"
+    assert removal_text(dict(reg, outcome=None)) == ""  # the budget ran out: nothing claimed
+    assert shows_text(None) == removal_text(None) == ""
 
 
 def test_a_failure_from_a_missing_part_is_named_by_visibility(missing_run, capsys):

@@ -31,11 +31,12 @@ from .kinds import add_kinds
 from .no_return import ReferenceTube, window
 from .parts import PartOptions, explain_in_parts, neighbour_starts
 from .perturb import Rect
+from .region_parts import removal_text, shows_text
 from .trajectories import DEFAULT_DT, is_image, open_loop
 
 # 2: scene parts; 3: frames before the point of no return; 4: coverage and conditions; 5: visibility
-# proved by rollouts, control parts within a bound on their area ratio
-EXPLAIN_VERSION = 7
+# proved by rollouts, control parts within a bound on their area ratio; 8: a proved box in scene parts
+EXPLAIN_VERSION = 8
 # a difference mode's own version (vision modes' stored explanations stay valid): 1: training coverage too
 DIFFERENCE_VERSION = 1
 CAUSED = "caused by region {r}: masking it turns the failure into a success"
@@ -389,7 +390,8 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
         # the scene's parts first, leaving the occlusion's own two rollouts (region, control box) their renders
         reserved = _Reserve(budget, 2 * steps * (2 if ref_sensor is not None else 1))
         got = explain_in_parts(loop_a, count_a, reserved, x0, horizon, options.dt, xs[:span.stop], frames,
-                               out["_arrays"]["maps"], error, list(neighbours), options.part_options(), log, label)
+                               out["_arrays"]["maps"], error, list(neighbours), options.part_options(), log, label,
+                               region)
         if got is not None:
             out["parts"] = got
     if region is None:
@@ -442,7 +444,8 @@ def _explain(actual, reference, state, estimates, loops, options: Options, log, 
     out["evidence"].append(f"occluding pixels {out['region']} at the {len(chosen)} frames where the policy departs "
                            f"most from {reference.name} cuts its {error.kind} from {base_err:.3g} to "
                            f"{out['region_error']['masked']:.3g}")
-    verdict, caused = _verdict(out["evidence"], out["region"], cf, out["control"])
+    verdict, caused = _verdict(out["evidence"], out["region"], cf, out["control"],
+                               (out.get("parts") or {}).get("region"))
     return finish("explained", verdict, caused)
 
 
@@ -478,7 +481,8 @@ def _attribute(images, xs, u_ref, chosen, error, filler, ref_images, patch, stri
     return Found(frames, maps, region, base, float(total.max()), evals)
 
 
-def _verdict(evidence: list, region, cf: dict, ctl: dict | None) -> tuple[str, bool]:
+def _verdict(evidence: list, region, cf: dict, ctl: dict | None, in_parts: dict | None = None) -> tuple[str, bool]:
+    """The occlusion verdict; a proved box is said in the scene's parts where the sensor has them."""
     if cf["failed"]:
         evidence.append(f"masked in every frame, the rollout still fails (t = {cf['failure_time_s']:.2f} s)")
         return NO_REGION, False
@@ -489,7 +493,7 @@ def _verdict(evidence: list, region, cf: dict, ctl: dict | None) -> tuple[str, b
         return NO_REGION, False
     if ctl is not None:
         evidence.append(f"a box of the same size elsewhere, {ctl['box']}, does not (the rollout still fails)")
-    return CAUSED.format(r=region), True
+    return CAUSED.format(r=f"{region}{shows_text(in_parts)}") + removal_text(in_parts), True
 
 
 def _state_text(state: dict) -> str:

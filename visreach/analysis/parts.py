@@ -261,9 +261,10 @@ def _outcome(ro, i: int = 0) -> dict:
 
 def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: float, failing_states: np.ndarray,
                      frames, maps: np.ndarray | None, error, neighbours: list[dict], options: PartOptions,
-                     log=print, label: str = "") -> dict | None:
+                     log=print, label: str = "", region=None) -> dict | None:
     """The scene-parts explanation of a failing rollout from x0 (`failing_states` [T, n]: its states
     before the failure; `frames`: the occlusion maps' Frames), or None when the sensor has no parts.
+    `region`: the occlusion's box (a Rect), whose parts are named and removed together, last.
     `budget.allows(renders)` bounds every step; what a spent budget skipped is said in "notes"."""
     raw = scene_parts_of(loop.sensor)
     if raw is None:
@@ -276,7 +277,8 @@ def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: 
     if not budget.allows(n_frames * (len(parts.removable) + 1)):
         out["notes"].append("the render budget ran out before the per-part attribution")
         return out
-    rows, _ = attribution(parts, frames.states[:, cols], frames.images, frames.states, frames.u_ref, error, maps)
+    rows, frame_labels = attribution(parts, frames.states[:, cols], frames.images, frames.states, frames.u_ref, error,
+                                     maps)
     base = float(np.sum(error(frames.images, frames.states, frames.u_ref)))
     out["attribution"] = rows
     out["frames_error"] = base
@@ -351,4 +353,22 @@ def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: 
             prove(vis, attempt)
             if any(p["rule"] == BUDGET for p in vis["proofs"]):
                 out["notes"].append("the render budget ran out during the rollouts that test the visibility")
+    if region is not None:
+        out["region"] = _region_in_parts(region, frame_labels, parts, run, cf)
     return out
+
+
+def _region_in_parts(region, labels: np.ndarray, parts, run, cf: dict) -> dict:
+    """The occlusion box's parts at the frames, and one rollout with its removable ones taken out
+    together (a single part's outcome reused from the counterfactuals)."""
+    from .attribution import rect_json
+    from .region_parts import shown
+
+    rows = shown(labels, parts.names, region)
+    removed = [r["part"] for r in rows if r["part"] in parts.removable]
+    known = {(t["part"],): t for t in cf["tried"] + cf["controls"]}
+    outcome = None
+    if removed:
+        outcome = known.get(tuple(removed))
+        outcome = run(tuple(removed)) if outcome is None else {k: outcome[k] for k in ("failed", "failure_time_s")}
+    return {"box": rect_json(region), "shows": rows, "removed": removed, "outcome": outcome}
