@@ -113,4 +113,4 @@ report:
       samples: 12
   # verify explains each confirmed vision-induced mode within this budget (a rollout here is 250 frames)
   explain:
-    budget: {renders: 20000, seconds: 600}
+    budget: {renders: 40000, seconds: 600}

@@ -8,14 +8,18 @@ that removing each part from the scene takes away (so samples group by which par
 policy); else the images' features (modes.image_features). k-means on those vectors, k picked by
 silhouette (modes.cluster_images); the mode is split when the clusters separate well
 (MIN_SILHOUETTE), none is a sliver (MIN_SHARE) and, with scene parts, they are misled by different
-parts. Each sub-mode's cells are the mode's cells nearest its samples; its start is the first of its
-samples deepest inside those cells where the failing variant's rollout fails and the reference's
-succeeds.
+parts. A reach-avoid mode is first split by where it fails: the failing loop is rolled out from the
+samples, and where at least two obstacles (the set's named parts) each take MIN_SHARE of the crashes,
+each such crash site is a sub-mode (the indoor office's one large mode: the glass sill, the cabinet,
+the corridor wall...); else it goes on to the scene parts. Each sub-mode's cells are the mode's cells
+nearest its samples; its start is the first of its samples deepest inside those cells where the
+failing variant's rollout fails and the reference's succeeds.
 """
 
 from __future__ import annotations
 
 import string
+from collections import Counter
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -31,6 +35,8 @@ MIN_SILHOUETTE = 0.25  # the clusters must separate at least this well (-1..1)
 MIN_SHARE = 0.08  # and each hold at least this share of the samples
 TRIES = 2  # start states tried per sub-mode to confirm it
 WEAK = 0.1  # a part whose removal takes less than this share of the error off does not mislead
+MAX_SITES = 4  # a reach-avoid mode is split into at most this many crash sites (the most common)
+SITES = "the obstacle each sample's failing rollout ends on"
 
 
 @dataclass(frozen=True)
@@ -122,9 +128,27 @@ def split_mode(fs, mode: Mode, datas: dict, loops, max_renders: float, seed: int
     idx = np.stack(np.unravel_index(flat, inside.shape), axis=1)
     states = np.stack([grid.coordinates[d][idx[:, d]] for d in range(grid.ndim)], axis=1)
     pose = states[:, loop.pose_index]
+    crash_note = ""
+    if actual.variant.spec.analysis.type == "brat":  # a reach-avoid loop fails where it crashes: split by site first
+        by_site = _by_crash_site(loop, states, actual.variant, dt, max_renders)
+        if by_site is not None and by_site[3] is None:
+            keep, labels, traits, _ = by_site
+            k = len(traits)
+            subs = _submodes(grid, inside, idx[keep], states[keep], labels, k, traits, loop, loop_r, actual.variant, dt)
+            reason = (f"{k} crash sites: the failing loop's rollouts from the {len(flat)} samples end on different "
+                      "obstacles: " + "; ".join(f"{s.letter}: {s.trait}" for s in subs))
+            log(f"explain: {fs.actual} M{mode.id}: split into {k} sub-modes ({reason})")
+            return Split(mode.id, dict(mode.representative), True, reason, len(flat), SITES, k, None, tuple(subs),
+                         loops.renders() - before)
+        if by_site is not None:
+            crash_note = f"; {by_site[3]}"
+        max_renders -= loops.renders() - before
+        if cost(n_parts, len(flat), 3, steps) > max_renders:
+            return _not_split(mode, f"{by_site[3] if by_site else 'no crash sites named'}; the scene-parts split not "
+                              "tried: the budget left to it is spent", loops.renders() - before, len(flat), SITES)
     images = np.asarray(counter.observe(pose))
     if not is_image(images[0]):
-        return _not_split(mode, "the sensor gives no images", loops.renders() - before)
+        return _not_split(mode, "the sensor gives no images" + crash_note, loops.renders() - before)
     tops = None
     if raw is not None:
         feats, names, how = _part_cuts(CountedParts(raw, counter), images, pose, states, loop, loop_r, actual)
@@ -152,8 +176,19 @@ def split_mode(fs, mode: Mode, datas: dict, loops, max_renders: float, seed: int
     elif shares.min() < MIN_SHARE:
         why = f"one mechanism: a cluster holds only {shares.min():.0%} of the samples (needs {MIN_SHARE:.0%})"
     if why is not None:
-        return _not_split(mode, why, loops.renders() - before, len(flat), how, k, sil_j)
-    # the sub-modes' cells: each of the mode's cells goes to the cluster of its nearest sample
+        return _not_split(mode, why + crash_note, loops.renders() - before, len(flat), how, k, sil_j)
+    subs = _submodes(grid, inside, idx, states, labels, k, traits, loop, loop_r, actual.variant, dt)
+    reason = (f"{k} mechanisms: the samples' {how} fall into {k} clusters (silhouette {sil_j:.2f}): "
+              + "; ".join(f"{s.letter}: {s.trait}" for s in subs))
+    log(f"explain: {fs.actual} M{mode.id}: split into {k} sub-modes ({reason})")
+    return Split(mode.id, dict(mode.representative), True, reason, len(flat), how, k, sil_j, tuple(subs),
+                 loops.renders() - before)
+
+
+def _submodes(grid, inside, idx, states, labels, k, traits, loop, loop_r, variant, dt) -> list[SubMode]:
+    """The sub-modes of a mode whose samples (grid indices `idx`, `states`) fall into k groups `labels`:
+    each of the mode's cells goes to the group of its nearest sample; each is confirmed from its
+    samples deepest inside its own cells, largest sub-mode first (lettered a, b...)."""
     cells = np.argwhere(inside)
     near = _nearest(cells, idx, grid)
     subs, starts = [], []
@@ -166,7 +201,7 @@ def split_mode(fs, mode: Mode, datas: dict, loops, max_renders: float, seed: int
         own = np.flatnonzero(labels == c)
         order = own[np.argsort(-depth[own], kind="stable")][:TRIES]
         starts.append([{a.name: float(states[i, d]) for d, a in enumerate(grid.axes)} for i in order])
-    confirmed = _confirm(loop, loop_r, [s for group in starts for s in group], actual.variant, dt)
+    confirmed = _confirm(loop, loop_r, [s for group in starts for s in group], variant, dt)
     at = 0
     for c in range(k):
         tried = starts[c]
@@ -179,12 +214,36 @@ def split_mode(fs, mode: Mode, datas: dict, loops, max_renders: float, seed: int
                             _bbox(grid, mine) if len(mine) else {}, tried[first], tuple(tried), bool(hits.any()),
                             trait, part))
     subs.sort(key=lambda s: -s.cells)
-    subs = [replace(s, letter=string.ascii_lowercase[i]) for i, s in enumerate(subs)]
-    reason = (f"{k} mechanisms: the samples' {how} fall into {k} clusters (silhouette {sil_j:.2f}): "
-              + "; ".join(f"{s.letter}: {s.trait}" for s in subs))
-    log(f"explain: {fs.actual} M{mode.id}: split into {k} sub-modes ({reason})")
-    return Split(mode.id, dict(mode.representative), True, reason, len(flat), how, k, sil_j, tuple(subs),
-                 loops.renders() - before)
+    return [replace(s, letter=string.ascii_lowercase[i]) for i, s in enumerate(subs)]
+
+
+def _by_crash_site(loop, states: np.ndarray, variant, dt: float, max_renders: float):
+    """For a reach-avoid mode: (the samples kept, their site index, each site's trait, None), the samples
+    whose failing rollouts crash on one of the (up to MAX_SITES) obstacles that at least MIN_SHARE of
+    them crash on; the last item is why not, where fewer than two sites are that common; None where the
+    obstacle set names no parts or the budget cannot pay for the rollouts."""
+    if loop.sets.obstacle_part(np.zeros((1, states.shape[1]))) == [None]:
+        return None
+    horizon = variant.spec.analysis.horizon
+    if len(states) * int(np.ceil(horizon / dt - 1e-9)) > max_renders:
+        return None
+    ro = loop.rollout(states, horizon, dt, hold=True, live_only=True)
+    crashed = np.flatnonzero(np.isfinite(ro.failure_time))
+    site = [None] * len(states)
+    for i, name in zip(crashed, loop.sets.obstacle_part(ro.states[-1][crashed]) if len(crashed) else []):
+        site[i] = name
+    counts = Counter(p for p in site if p is not None)
+    n = len(states)
+    big = [p for p, c in counts.most_common(MAX_SITES) if c / n >= MIN_SHARE]
+    said = ", ".join(f"{p} {c}" for p, c in counts.most_common(3))
+    if len(big) < 2:
+        return None, None, None, (f"one crash site: of the failing loop's rollouts from the {n} samples, "
+                                  f"{len(crashed)} crash ({said or 'none'}), fewer than two sites with "
+                                  f"{MIN_SHARE:.0%} of them")
+    keep = np.array([p in big for p in site])
+    labels = np.array([big.index(p) for p in site if p in big])
+    traits = [(f"the failing loop hits the {p} ({counts[p]} of {n} samples)", None) for p in big]
+    return keep, labels, traits, None
 
 
 def _part_cuts(parts, images, pose, states, loop, loop_r, data) -> tuple[np.ndarray, list[str], str]:

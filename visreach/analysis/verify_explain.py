@@ -12,8 +12,6 @@ small for all leaves them out, not a finding.
 
 The explanations are stored in RUN/explain/ as `visreach explain` stores them, and the splits in
 RUN/explain/mechanisms.json: `explain` reuses both (and goes deeper where the budget cut one short).
-The explanations are stored in RUN/explain/ as `visreach explain` stores them, and the splits in
-RUN/explain/mechanisms.json: `explain` reuses both (and goes deeper where the budget cut one short).
 """
 
 from __future__ import annotations
