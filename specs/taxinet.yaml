@@ -99,7 +99,7 @@ report:
   # modes with what is left; `visreach explain` goes deeper. The vision-induced modes took 17,476 renders
   # cold, the two difference modes 5,295 more (docs/taxinet.md)
   explain:
-    budget: {renders: 26000, seconds: 150}
+    budget: {renders: 32000, seconds: 150}
 
 variants:
   ideal:
