@@ -457,8 +457,8 @@ def crashes(args):
 
 
 def compare(args):
-    """Two runs of the spec on different x, y grids: their verdicts on the (x, y) nodes both grids
-    have (all theta, v, omega there; the other axes must match), and each run's vision-induced share."""
+    """Two runs of the spec on different grids (x, y at 51 against 76, v and omega at 6 against 11):
+    their verdicts on the nodes both grids have, and each run's vision-induced share."""
     from visreach.analysis.data import from_h5
 
     a, b = from_h5(Path(args.run)), from_h5(Path(args.other))
@@ -475,8 +475,10 @@ def compare(args):
     free = a["nominal"].obstacle[ia] > 0
     for name in ("nominal", "ideal"):
         sa, sb = a[name].tube[ia], b[name].tube[ib]
-        print(f"{name}: verdicts agree on {(sa == sb)[free].mean():.2%} of the free states at the "
-              f"{sa.shape[0]} x {sa.shape[1]} shared (x, y) nodes (all theta, v, omega)")
+        shape = " x ".join(str(n) for n in sa.shape)
+        print(f"{name}: verdicts agree on {(sa == sb)[free].mean():.2%} of the free states at the {shape} shared "
+              f"nodes; {(sa & ~sb)[free].mean():.2%} fail only on the first grid, {(~sa & sb)[free].mean():.2%} only "
+              "on the second")
     for run, d in ((args.run, a), (args.other, b)):
         f = d["nominal"].obstacle > 0
         v = d["nominal"].tube & ~d["ideal"].tube & f
