@@ -96,3 +96,34 @@ def test_an_original_cache_over_the_cameras_pose_serves_a_spec_with_more_states(
     np.savez(tmp_path / "five.npz", states=rng.normal(size=(20, 5)), features=features)
     with pytest.raises(UserError, match=r"the spec's 4 states \(px, py, theta, v\) or the sensor's 3"):
         _original(tmp_path / "five.npz", names, pose, ["px", "theta"], (128,))
+
+
+def test_safe_records_labelled_with_the_original_estimates_keep_them_closer(camera_run, tmp_path):
+    """--safe-labels original: on the train split's safe records the retrained network stays nearer the
+    original network's estimates than when those records are labelled with their true states."""
+    from visreach.mitigation import dataset
+    from visreach.mitigation.retrain import _subset, train_inputs
+
+    loaded, _, _, data = camera_run
+    kept = retrain(loaded.base, data, tmp_path / "kept.pt", epochs=8, log=quiet, safe_labels="original")
+    truth = retrain(loaded.base, data, tmp_path / "truth.pt", epochs=8, log=quiet)
+    assert kept["safe_labels"] == "original" and truth["safe_labels"] == "truth"
+    policy = loaded.base.policy.create(loaded.base.system)
+    try:
+        records = dataset.read(data, split=0)
+        safe = ~records.label
+        assert safe.any()
+        x = train_inputs(policy, _subset(records, safe))
+        with torch.no_grad():
+            original = policy.network(x)
+            moved = {}
+            for name in ("kept", "truth"):
+                policy.network.load_state_dict(torch.load(tmp_path / f"{name}.pt", weights_only=True))
+                moved[name] = float(((policy.network(x) - original) ** 2).mean())
+    finally:
+        policy.close()
+    assert moved["kept"] < moved["truth"], moved
+    # the failures are still learnt: the error on the failing records falls either way
+    assert kept["rmse_on_failing_after"]["cte"] < kept["rmse_on_failing_before"]["cte"]
+    with pytest.raises(UserError, match="--safe-labels"):
+        retrain(loaded.base, data, tmp_path / "x.pt", epochs=1, log=quiet, safe_labels="estimates")

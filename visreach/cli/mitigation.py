@@ -101,6 +101,9 @@ def train_monitor(data, out, epochs, threshold, seed, max_false_fire, verify_spe
 @click.option("--repeat", type=click.IntRange(1, 100), default=4, show_default=True,
               help="How many times each failing record counts against one safe or original record.")
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of the batch order.")
+@click.option("--safe-labels", type=click.Choice(["truth", "original"]), default="truth", show_default=True,
+              help="Label the safe records with their true states, or with the original network's own estimates "
+                   "(so that where the loop was safe the network stays as it was).")
 @click.option("--verify", "verify_spec", type=click.Path(dir_okay=False), default=None,
               help="The spec the retrained network will be verified with: training on its sample-grid poses is refused.")
 @click.option("--verify-set", "verify_overrides", multiple=True, metavar="KEY=VALUE",
@@ -108,8 +111,8 @@ def train_monitor(data, out, epochs, threshold, seed, max_false_fire, verify_spe
 @click.option("--allow-leakage", is_flag=True, help="Train even where --verify finds shared poses (recorded).")
 @click.option("--quiet", is_flag=True, help="No progress lines.")
 @set_option
-def retrain(spec, data, out, variant, original, epochs, repeat, seed, verify_spec, verify_overrides, allow_leakage,
-            quiet, overrides):
+def retrain(spec, data, out, variant, original, epochs, repeat, seed, safe_labels, verify_spec, verify_overrides,
+            allow_leakage, quiet, overrides):
     """Fine-tune the policy's network on the failures of a data set, labelled with their true states."""
     from ..mitigation.retrain import retrain as run_retrain
 
@@ -120,7 +123,7 @@ def retrain(spec, data, out, variant, original, epochs, repeat, seed, verify_spe
     leak = _leakage(Path(data), verify_spec, verify_overrides or overrides, allow_leakage,
                     "the retraining's train split")
     record = run_retrain(loaded.variants[variant], Path(data), Path(out), Path(original) if original else None,
-                         epochs=epochs, repeat=repeat, seed=seed, log=log, leakage=leak)
+                         epochs=epochs, repeat=repeat, seed=seed, log=log, leakage=leak, safe_labels=safe_labels)
     click.echo(f"retrain: {_describe(record['leakage'])}")
     h = record["held_out"]
     held = (f"; on {h['failing_records']} held-out failing records {h['rmse_on_failing_before']} -> "

@@ -52,6 +52,7 @@ class Options:
     epochs: int = 40
     repeat: int = 4
     original: str = ""  # the network's original training cache, mixed in ("" for none)
+    safe_labels: str = "truth"  # retrain: the safe records' labels, their true states or the original's estimates
     max_false_fire: float = 0.02  # monitor: the threshold is the held-out sweep's recommendation for this
     seed: int = 0
 
@@ -308,7 +309,8 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
         log(f"improve: round {k}: retraining {plan.network}'s network ({options.epochs} epochs)")
         r = retrain(prev_loaded.variants[plan.network], data, weights,
                     Path(options.original) if options.original else None, epochs=options.epochs,
-                    repeat=options.repeat, seed=options.seed + k, log=log, leakage=leak)
+                    repeat=options.repeat, seed=options.seed + k, log=log, leakage=leak,
+                    safe_labels=options.safe_labels)
         for name in dict.fromkeys([plan.variant, plan.network]):
             holder = round_spec.weights_holder(round_spec.policy_of(spec_data, name), f"--variant {name}")
             holder["weights"] = weights.name

@@ -3,7 +3,10 @@ loop failed, labelled with their true values, mixed with the original training d
 Gupta and Bansal 2024).
 
 Works for any policy that exposes a torch `network`, its `preprocess(observations, crop, name)` and the
-states its estimates estimate (`Policy.state_estimates`); writes a state_dict of the same architecture. Only
+states its estimates estimate (`Policy.state_estimates`); writes a state_dict of the same architecture.
+The safe records are labelled with their true states too, or (`safe_labels="original"`) with the original
+network's own estimates: where the loop was safe the network is then taught to stay as it was, so that
+retraining fixes the failures without moving the estimates that kept other states safe. Only
 the data set's train split is trained on; its held-out split only measures the result (the error
 before and after on held-out failing and safe records, in the record's `held_out`).
 """
@@ -42,10 +45,16 @@ def train_inputs(policy, records: dataset.Records, batch: int = 512):
     return torch.cat(parts) if parts else torch.zeros(0)
 
 
+SAFE_LABELS = ("truth", "original")
+
+
 def retrain(variant: Variant, data: Path, out: Path, original: Path | None = None, epochs: int = 40,
             lr: float = 5e-4, repeat: int = 4, seed: int = 0, log: Callable[[str], None] = print,
-            leakage: dict | None = None) -> dict:
+            leakage: dict | None = None, safe_labels: str = "truth") -> dict:
     import torch
+
+    if safe_labels not in SAFE_LABELS:
+        raise UserError(f"--safe-labels: one of {', '.join(SAFE_LABELS)} (got {safe_labels!r})")
 
     t0 = time.perf_counter()
     records = dataset.read(data, split=0)  # the held-out split is never read here
@@ -67,7 +76,11 @@ def retrain(variant: Variant, data: Path, out: Path, original: Path | None = Non
         xs, ys = [x_fail.repeat(repeat, *([1] * (x_fail.ndim - 1)))], [y_fail.repeat(repeat, 1)]
         x_safe = train_inputs(policy, _subset(records, ~fails))
         xs.append(x_safe)
-        ys.append(torch.as_tensor(records.states[~fails][:, cols], dtype=torch.float32))
+        if safe_labels == "original":  # the untouched network's estimates: what kept these states safe
+            with torch.no_grad():
+                ys.append(network.to("cpu").eval()(x_safe).float())
+        else:
+            ys.append(torch.as_tensor(records.states[~fails][:, cols], dtype=torch.float32))
         n_orig = 0
         if original is not None:
             xo, yo = _original(original, records.names, variant.system.depends_on,
@@ -104,7 +117,7 @@ def retrain(variant: Variant, data: Path, out: Path, original: Path | None = Non
             held_out[f"rmse_on_{kind}_before"] = dict(zip(estimates, held_before[kind]))
             held_out[f"rmse_on_{kind}_after"] = dict(zip(estimates, _rmse(net, hx, hy)))
         record = {"data": str(data), "original": str(original) if original else None, "epochs": epochs, "lr": lr,
-                  "repeat": repeat, "seed": seed, "failing_records": int(fails.sum()),
+                  "repeat": repeat, "seed": seed, "safe_labels": safe_labels, "failing_records": int(fails.sum()),
                   "safe_records": int((~fails).sum()), "original_records": n_orig,
                   "rmse_on_failing_before": dict(zip(estimates, before)),
                   "rmse_on_failing_after": dict(zip(estimates, after)),
