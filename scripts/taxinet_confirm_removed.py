@@ -39,12 +39,15 @@ def main() -> None:
                          "from the original tube's boundary)")
     ap.add_argument("--base-spec", help="the spec of the run with the original network (default: SPEC)")
     ap.add_argument("--base-run", help="that run (default: RUN)")
+    ap.add_argument("--unmonitored", default="unmonitored",
+                    help="the variant with the original network alone (night-unmonitored for the night variants)")
     args = ap.parse_args()
+    um = args.unmonitored
     loaded = load_spec(args.spec, tuple(args.overrides))
     datas = from_h5(args.run, loaded)
     base_loaded = load_spec(args.base_spec, tuple(args.overrides)) if args.base_spec else loaded
     base_datas = from_h5(args.base_run, base_loaded) if args.base_run else datas
-    base, d = base_datas["unmonitored"], datas[args.variant]
+    base, d = base_datas[um], datas[args.variant]
     grid = base.grid
     tube = on_grid(d, grid)
     removed = base.tube & ~on_grid(base_datas["ideal"], grid) & ~tube
@@ -62,11 +65,11 @@ def main() -> None:
     outcome = {}
     # the variant's loop, then the original network's (the base run's unmonitored), then the others
     loops = [(args.variant, loaded.variants[args.variant])]
-    if args.base_run or args.variant != "unmonitored":
-        loops.append(("unmonitored" if not args.base_run else "original unmonitored", base_loaded.variants["unmonitored"]))
+    if args.base_run or args.variant != um:
+        loops.append((um if not args.base_run else f"original {um}", base_loaded.variants[um]))
     loops += [(a, loaded.variants[a]) for a in args.also.split(",") if a]
     if len(loops) < 2:
-        ap.error("--variant unmonitored: give --base-run (and --base-spec), the run with the original network")
+        ap.error(f"--variant {um}: give --base-run (and --base-spec), the run with the original network")
     for name, variant in loops:
         loop = ClosedLoop(variant)
         try:

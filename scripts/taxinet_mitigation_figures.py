@@ -5,7 +5,7 @@ newly failing (in its tube, not in unmonitored's; and those more than one cell f
 boundary), and for a monitored variant how often its monitor fires on the sampled states that
 unmonitored's tube calls safe (false fires; all speeds, and at 5 m/s).
 
-    python scripts/taxinet_mitigation_figures.py SPEC RUN_DIR [--set KEY=VALUE ...]
+    python scripts/taxinet_mitigation_figures.py SPEC RUN_DIR [--unmonitored NAME] [--set KEY=VALUE ...]
 """
 
 import argparse
@@ -23,10 +23,12 @@ def main() -> None:
     ap.add_argument("spec")
     ap.add_argument("run")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--unmonitored", default="unmonitored",
+                    help="the variant with the network alone (night-unmonitored for the night variants)")
     args = ap.parse_args()
     loaded = load_spec(args.spec, tuple(args.overrides))
     datas = from_h5(args.run, loaded)
-    base, ideal = datas["unmonitored"], datas["ideal"]
+    base, ideal = datas[args.unmonitored], datas["ideal"]
     vision = base.tube & ~on_grid(ideal, base.grid)
     band = near_boundary(base.tube, 1, base.grid.periodic)
     print(f"vision-induced cells (unmonitored minus ideal): {int(vision.sum()):,} of {vision.size:,}")
@@ -41,8 +43,8 @@ def main() -> None:
         removed = int((vision & ~tube).sum())
         new = tube & ~base.tube
         row = [name, f"{d.volume_fraction:.2%}", status,
-               "-" if name in ("unmonitored", "ideal") else f"{removed:,} ({removed / max(vision.sum(), 1):.1%})",
-               "-" if name == "unmonitored" else f"{int(new.sum()):,} ({int((new & ~band).sum()):,})"]
+               "-" if name in (args.unmonitored, "ideal") else f"{removed:,} ({removed / max(vision.sum(), 1):.1%})",
+               "-" if name == args.unmonitored else f"{int(new.sum()):,} ({int((new & ~band).sum()):,})"]
         fires = d.diagnostics.get("monitor_fires")
         if fires is not None:
             fires = np.asarray(fires) > 0.5

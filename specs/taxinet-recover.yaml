@@ -90,6 +90,26 @@ variants:
     policy:
       type: tiny-taxinet
       config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
+  # night (time_of_day 21): the morning classifier fires on every night image, so night has its own,
+  # trained on night records that share no pose with this spec's sample grids (docs/mitigation.md)
+  night:
+    sensor: {config: {time_of_day: 21.0}}
+    policy:
+      type: monitored
+      config:
+        inner:
+          type: tiny-taxinet
+          config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
+        classifier: models/taxinet_monitor_night.pt
+        # from `visreach sweep-monitor` on a coarse uniform night run at 40 s: 1.9% false fires on the
+        # safe states at 5 m/s, 95.6% of the vision-induced cells removed (0.998: 2.1%, 96.3%)
+        threshold: 0.999
+        fallback: {law: {phi: "clip(-2 * he, -30, 30)", a: "2 * (5 - v)"}}
+  night-unmonitored:
+    sensor: {config: {time_of_day: 21.0}}
+    policy:
+      type: tiny-taxinet
+      config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
   ideal:
     sensor: {type: state, depends_on: [px, py, theta, v]}
     policy: {type: state-feedback, config: {law: {phi: "-0.74 * px - 0.44 * theta", a: "2 * (5 - v)"}}}
