@@ -16,11 +16,11 @@ system:
     x:     {range: [6.0, 16.0], points: 51, unit: m, label: x position}
     y:     {range: [4.5, 14.5], points: 51, unit: m, label: y position}
     theta: {range: [-3.141592653589793, 3.141592653589793], points: 11, periodic: true, unit: rad, label: heading}
-    # v and omega at 6 points, not the paper's 11: both variants must fit 30 min on 2 cores. At 11 the
-    # grid has 3.4x the states and the solve's CFL step is 1.7x shorter (|a| / dv = 1 / 0.06 dominates),
-    # about 5.6x the solve time (docs/indoor-navigation.md, Timings).
-    v:     {range: [0.0, 0.6], points: 6, unit: m/s, label: speed}
-    omega: {range: [-1.1, 1.1], points: 6, unit: rad/s, label: turn rate}
+    # v and omega at the paper's 11 points: at 6 the tubes differ from these on 2.9% (camera) and 5.0%
+    # (expert) of the free states at the shared nodes; the cold run takes about 6 minutes on 2 cores
+    # (the sensor sees x, y, theta only: 28,611 renders either way; docs/indoor-navigation.md)
+    v:     {range: [0.0, 0.6], points: 11, unit: m/s, label: speed}
+    omega: {range: [-1.1, 1.1], points: 11, unit: rad/s, label: turn rate}
   controls:
     a:     {unit: m/s^2, label: linear acceleration}
     alpha: {unit: rad/s^2, label: angular acceleration}
@@ -55,12 +55,14 @@ analysis:
   # that hits it), and a finite-difference scheme smears the value across such jumps at every CFL step,
   # a fraction of a cell each, so the reach-avoid set erodes over the 25 s horizon: with levelset
   # (medium, scaled levels) the expert's tube held 48% of the free floor and agreed with 66% of 200
-  # seeded rollouts. This solver traces each node's characteristic once for a step of 80 cells (9.6 s
-  # here) and interpolates the value three times in all (docs/indoor-navigation.md).
+  # seeded rollouts. This solver traces each node's characteristic once for a step of 160 cells (9.6 s
+  # here: the speed axis's cells are 0.06 m/s) and interpolates the value three times in all; at 80
+  # cells, six times, the expert's tube agreed with 93.0% of 200 seeded rollouts, at 160 with 99.0%
+  # (docs/indoor-navigation.md).
   # levels: scaled: the goal's level function ((x-11)^2 + (y-9.5)^2 - 0.09: -0.09 inside, up to 50 at
   # the far corners) and the obstacles' each divided by its depth and clipped to [-1, 1], so that the
   # value's jumps are of the same size on both sides (docs/solver.md).
-  solver: {type: semi-lagrangian, config: {cells: 80, substep: 1.0, levels: scaled}}
+  solver: {type: semi-lagrangian, config: {cells: 160, substep: 1.0, levels: scaled}}
 
 variants:
   # The reference: the map expert's waypoint from the true pose, through the same planner. What

@@ -75,7 +75,7 @@ def test_small_brat_with_the_real_sensor_and_network(tmp_path, layout, sensor):
 
 def test_the_shipped_spec_validates(layout):
     loaded = load_spec(SPECS / "waypoint-nav.yaml", registry=registry())
-    assert loaded.base.grid.shape == (51, 51, 11, 6, 6)
+    assert loaded.base.grid.shape == (51, 51, 11, 11, 11)  # the paper's grid
     assert loaded.base.system.depends_on == ("x", "y", "theta")
 
 
