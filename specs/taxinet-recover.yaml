@@ -10,8 +10,10 @@ description: >
   the edge, and keeps 5 m/s. The closed loop is a state feedback (the field is sampled state by state),
   so the fallback has no memory of a last trusted estimate. The speed v is a state as in
   specs/taxinet-brake.yaml. Variants: brake (that spec's fallback, brake at 3 m/s^2), slow (down to
-  1 m/s, the same steering: only delays failures), unmonitored (the network alone) and ideal. The
-  classifier is trained on a data set that leaves out this spec's sample-grid poses (`dataset --avoid`).
+  1 m/s, the same steering: only delays failures), unmonitored (the network alone), night and
+  night-unmonitored (the same at time_of_day 21, with a night classifier) and ideal. Each classifier is
+  trained on records from a grid offset from this spec's, none of them on a pose of its sample grids
+  (`dataset --avoid`, `train-monitor --verify`).
 
 system:
   states:
@@ -40,10 +42,10 @@ policy:
     inner:
       type: tiny-taxinet
       config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
-    classifier: models/taxinet_monitor_heldout.pt
-    # from the closed-loop sweep (`visreach sweep-monitor`, coarse uniform run at 40 s): 1.9% false fires
-    # on the safe states at 5 m/s, 99.5% of the vision-induced cells removed; 0.995 fired on 2.7%
-    threshold: 0.999
+    classifier: models/taxinet_monitor_morning.pt
+    # from the closed-loop sweep (`visreach sweep-monitor`, coarse uniform run at 40 s): 1.75% false fires
+    # on the safe states at 5 m/s, 99.5% of the vision-induced cells removed; 0.99 fired on 2.2%
+    threshold: 0.995
     fallback: {law: {phi: "clip(-2 * he, -30, 30)", a: "2 * (5 - v)"}}
 
 failure: abs(px) >= 10
@@ -73,8 +75,8 @@ variants:
         inner:
           type: tiny-taxinet
           config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
-        classifier: models/taxinet_monitor_heldout.pt
-        threshold: 0.999
+        classifier: models/taxinet_monitor_morning.pt
+        threshold: 0.995
         fallback: {law: {phi: "-0.74 * cte - 0.44 * he", a: -3.0}}
   slow:
     policy:
@@ -83,8 +85,8 @@ variants:
         inner:
           type: tiny-taxinet
           config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
-        classifier: models/taxinet_monitor_heldout.pt
-        threshold: 0.999
+        classifier: models/taxinet_monitor_morning.pt
+        threshold: 0.995
         fallback: {law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (1 - v)"}}
   unmonitored:
     policy:

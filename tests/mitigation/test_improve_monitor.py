@@ -39,7 +39,7 @@ def test_both_retrains_the_watched_network_and_its_monitor(start, tmp_path):
     assert derived.variants["unmonitored"].spec.policy.config["weights"] == "network.pt"
     # the other monitored variants keep the shipped classifier and network
     brake = derived.variants["brake"].spec.policy.config
-    assert brake["classifier"].endswith("taxinet_monitor_heldout.pt")
+    assert brake["classifier"].endswith("taxinet_monitor_morning.pt")
     assert brake["inner"]["config"]["weights"].endswith("tiny_taxinet.pt")
     # the threshold is the held-out sweep's recommendation, or the spec's where none keeps false fires low
     monitor = json.loads((out / "round-1" / "monitor.json").read_text())

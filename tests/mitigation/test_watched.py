@@ -27,6 +27,7 @@ def test_each_monitored_variant_of_the_shipped_spec_watches_unmonitored(recover)
     for name in ("nominal", "brake", "slow"):
         assert watched_variant(recover, name) == "unmonitored"
         check_watched(recover, name, "unmonitored", "--labels")
+    assert watched_variant(recover, "night") == "night-unmonitored"  # the same policy, the same night sensor
 
 
 def test_a_variant_with_another_policy_or_another_sensor_is_refused(recover, tmp_path):
