@@ -155,3 +155,17 @@ def test_a_worker_killed_mid_sampling_is_a_clear_message_and_the_finished_batche
     assert "sampling worker" in log and f"(pid {workers[0]}) was killed by SIGKILL" in log
     assert "run the same command again to resume" in log
     assert stored(out) >= 2
+
+
+def test_a_rollout_worker_keeps_torch_to_one_thread_even_when_torch_comes_later():
+    """settle_rollout_worker in a fresh process that has not imported torch yet: the torch a policy plugin
+    imports afterwards runs one intra-op thread, as in a worker that had it loaded already."""
+    import subprocess
+    import sys as _sys
+
+    code = ("import sys; from visreach.core.sampling.worker import settle_rollout_worker; "
+            "assert 'torch' not in sys.modules; settle_rollout_worker(0); import torch; "
+            "print(torch.get_num_threads())")
+    out = subprocess.run([_sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "1"

@@ -193,6 +193,8 @@ def settle_rollout_worker(rank: int | None) -> None:
     pin_to_core(rank)
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
+    else:  # torch imported later (by a policy plugin) reads this once, at import, and keeps to one thread
+        os.environ["OMP_NUM_THREADS"] = "1"
 
 
 def peak_rss_mb() -> float:
