@@ -66,3 +66,26 @@ def test_retrain_mode_refuses_a_monitored_variant(start, tmp_path):
         improve(loaded, run_dir, tmp_path / "loop", 1, Options(mode="monitor", labels="watched"), log=quiet)
     with pytest.raises(UserError, match="is not the policy variant 'nominal' watches"):
         improve(loaded, run_dir, tmp_path / "loop", 1, Options(mode="monitor", labels="ideal"), log=quiet)
+
+
+def test_focus_leaves_out_the_failures_the_reference_shares(start, tmp_path):
+    """dataset --focus ideal: every failing record is a vision-induced node (the unmonitored loop fails
+    there, the ideal one does not); the safe records are drawn as before; an unknown variant is refused."""
+    from visreach.analysis.data import from_h5
+
+    loaded, run_dir = start
+    said = []
+    dataset.export(loaded, run_dir, tmp_path / "focus.h5",
+                   dataset.Options(variants=("unmonitored",), samples=200, focus="ideal"), log=said.append)
+    records = dataset.read(tmp_path / "focus.h5")
+    datas = from_h5(run_dir, loaded)
+    um, ideal = datas["unmonitored"], datas["ideal"]
+    idx = [tuple(int(np.argmin(np.abs(a.nodes - s[i]))) for i, a in enumerate(um.grid.axes)) for s in records.states]
+    fails = records.label
+    assert fails.any() and (~fails).any()
+    assert all(um.tube[i] and not ideal.tube[i] for i, f in zip(idx, fails) if f)
+    shared = int((um.tube & ideal.tube).sum())
+    assert shared > 0 and any(f"--focus ideal: {shared} of the {int(um.tube.sum())} failing nodes" in m for m in said)
+    with pytest.raises(UserError, match="--focus: 'nobody' is not a variant"):
+        dataset.export(loaded, run_dir, tmp_path / "x.h5",
+                       dataset.Options(variants=("unmonitored",), samples=20, focus="nobody"), log=quiet)

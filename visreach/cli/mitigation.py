@@ -33,10 +33,13 @@ from .options import set_option
               help="A spec that will verify what is trained on this data: its variants' sample-grid poses are left out.")
 @click.option("--avoid-set", "avoid_overrides", multiple=True, metavar="KEY=VALUE",
               help="--set values for the --avoid spec (default: those the run was made with).")
+@click.option("--focus", default="", metavar="VARIANT",
+              help="No failing record where this variant (the ideal reference) fails too: only the vision-induced "
+                   "failures, which a better estimate can fix.")
 @click.option("--quiet", is_flag=True, help="No progress lines.")
 @set_option
-def dataset(spec, run, out, variants, samples, sampling, exclude_band, held_out, seed, avoid, avoid_overrides, quiet,
-            overrides):
+def dataset(spec, run, out, variants, samples, sampling, exclude_band, held_out, seed, avoid, avoid_overrides, focus,
+            quiet, overrides):
     """Export BRT-labelled observations of a finished run, to train a monitor or retrain the network."""
     from ..mitigation.dataset import Options, export
     from .options import run_overrides
@@ -46,7 +49,7 @@ def dataset(spec, run, out, variants, samples, sampling, exclude_band, held_out,
     avoided = _load(avoid, avoid_overrides or run_overrides(run_dir, overrides)) if avoid else None
     options = Options(variants=tuple(variants) or ("nominal",), samples=samples, sampling=sampling,
                       exclude_band=exclude_band, held_out=held_out, seed=seed,
-                      avoid=f"{avoid} {' '.join(avoid_overrides)}".strip() if avoid else "")
+                      avoid=f"{avoid} {' '.join(avoid_overrides)}".strip() if avoid else "", focus=focus)
     t0 = time.perf_counter()
     result = export(loaded, run_dir, Path(out), options, log=click.echo, reporter=_reporter(quiet), avoid=avoided)
     click.echo(f"dataset: {result['records']} records ({result['fails']} failing, {result['safe']} safe; "

@@ -41,6 +41,9 @@ class Options:
     seed: int = 0
     batch: int = 256
     avoid: str = ""  # the spec whose verification poses are left out (`--avoid`), "" for none
+    # a variant of the run (the ideal reference): no failing record where its tube fails too, so the
+    # failures learnt from are the vision-induced ones, which a better estimate can fix ("" for all)
+    focus: str = ""
 
 
 def fingerprint(variant: Variant) -> str:
@@ -141,6 +144,16 @@ def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Call
                 allowed &= poses.node_index(nodes, tuple(v.system.states)) < 0
             log(f"dataset: --avoid {avoid.name}: {int((~allowed).sum())} of {allowed.size} nodes of variant "
                 f"{name!r} are its verification poses, left out")
+        if options.focus:
+            if options.focus not in datas:
+                raise UserError(f"--focus: {options.focus!r} is not a variant of {run}/results.h5 "
+                                f"(run has {', '.join(datas)})")
+            from ..analysis.failures import on_grid
+
+            both = (d.tube & on_grid(datas[options.focus], d.grid)).reshape(-1)
+            allowed = ~both if allowed is None else allowed & ~both
+            log(f"dataset: --focus {options.focus}: {int(both.sum())} of the {int(d.tube.sum())} failing nodes of "
+                f"variant {name!r} fail with {options.focus} too, left out")
         idx = select(d.tube, d.value, d.grid.periodic, options, options.seed + i, allowed)
         plan.append((i, name, v, d, idx))
     total = sum(len(p[4]) for p in plan)

@@ -53,6 +53,7 @@ class Options:
     repeat: int = 4
     original: str = ""  # the network's original training cache, mixed in ("" for none)
     safe_labels: str = "truth"  # retrain: the safe records' labels, their true states or the original's estimates
+    focus: bool = False  # failing records only where the reference's tube does not fail (the vision-induced)
     max_false_fire: float = 0.02  # monitor: the threshold is the held-out sweep's recommendation for this
     seed: int = 0
 
@@ -289,7 +290,8 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
     exported = dataset.export(prev_loaded, prev_run, data, dataset.Options(
         variants=(plan.labels,), samples=options.samples, sampling=options.sampling,
         exclude_band=options.exclude_band, held_out=options.held_out, seed=options.seed + k,
-        avoid=f"{loaded.name} (its sample grids)"), log=log, reporter=reporter, avoid=loaded)
+        avoid=f"{loaded.name} (its sample grids)", focus=plan.reference if options.focus else ""),
+        log=log, reporter=reporter, avoid=loaded)
     times["dataset_s"] = round(time.perf_counter() - t, 1)
     train = dataset.read(data, split=0)
     leak = leakage.check(train.states, train.names, loaded, f"round {k}'s train split")
