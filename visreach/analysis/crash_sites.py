@@ -23,8 +23,7 @@ def crash_sites(sets: list, datas: dict, loops, samples: int = SAMPLES, seed: in
         if fs.kind != "vision" or variant is None or variant.spec.analysis.type != "brat" or not fs.modes:
             continue
         loop = loops.get(fs.actual)
-        probe = np.zeros((1, len(variant.system.states)))
-        if loop[0].sets.obstacle_part(probe) == [None]:
+        if not loop[0].sets.names_parts():
             continue
         for m in fs.modes:
             inside = fs.labels == m.id

@@ -124,10 +124,7 @@ def _rollout(loop_pair, x0: np.ndarray, horizon: float, dt: float) -> list[dict]
     brat = loop.variant.spec.analysis.type == "brat"
     end = ro.states[-1]
     crashed = np.isfinite(ro.failure_time)
-    hits = [None] * len(x0)
-    if brat and crashed.any():
-        for b, name in zip(np.flatnonzero(crashed), loop.sets.obstacle_part(end[crashed])):
-            hits[b] = name
+    hits = loop.sets.hits(ro)
     names = loop.variant.system.states
     out = []
     for b in range(len(x0)):

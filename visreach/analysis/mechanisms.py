@@ -21,6 +21,7 @@ from __future__ import annotations
 import string
 from collections import Counter
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -131,21 +132,21 @@ def split_mode(fs, mode: Mode, datas: dict, loops, max_renders: float, seed: int
     crash_note = ""
     if actual.variant.spec.analysis.type == "brat":  # a reach-avoid loop fails where it crashes: split by site first
         by_site = _by_crash_site(loop, states, actual.variant, dt, max_renders)
-        if by_site is not None and by_site[3] is None:
-            keep, labels, traits, _ = by_site
-            k = len(traits)
-            subs = _submodes(grid, inside, idx[keep], states[keep], labels, k, traits, loop, loop_r, actual.variant, dt)
+        if by_site is not None and by_site.why is None:
+            k = len(by_site.traits)
+            subs = _submodes(grid, inside, idx[by_site.keep], states[by_site.keep], by_site.labels, k, by_site.traits,
+                             loop, loop_r, actual.variant, dt)
             reason = (f"{k} crash sites: the failing loop's rollouts from the {len(flat)} samples end on different "
                       "obstacles: " + "; ".join(f"{s.letter}: {s.trait}" for s in subs))
             log(f"explain: {fs.actual} M{mode.id}: split into {k} sub-modes ({reason})")
             return Split(mode.id, dict(mode.representative), True, reason, len(flat), SITES, k, None, tuple(subs),
                          loops.renders() - before)
         if by_site is not None:
-            crash_note = f"; {by_site[3]}"
-        max_renders -= loops.renders() - before
-        if cost(n_parts, len(flat), 3, steps) > max_renders:
-            return _not_split(mode, f"{by_site[3] if by_site else 'no crash sites named'}; the scene-parts split not "
-                              "tried: the budget left to it is spent", loops.renders() - before, len(flat), SITES)
+            crash_note = f"; {by_site.why}"
+            max_renders -= loops.renders() - before
+            if cost(n_parts, len(flat), 3, steps) > max_renders:
+                return _not_split(mode, f"{by_site.why}; the scene-parts split not tried: the budget left to it is "
+                                  "spent", loops.renders() - before, len(flat), SITES)
     images = np.asarray(counter.observe(pose))
     if not is_image(images[0]):
         return _not_split(mode, "the sensor gives no images" + crash_note, loops.renders() - before)
@@ -217,33 +218,37 @@ def _submodes(grid, inside, idx, states, labels, k, traits, loop, loop_r, varian
     return [replace(s, letter=string.ascii_lowercase[i]) for i, s in enumerate(subs)]
 
 
-def _by_crash_site(loop, states: np.ndarray, variant, dt: float, max_renders: float):
-    """For a reach-avoid mode: (the samples kept, their site index, each site's trait, None), the samples
-    whose failing rollouts crash on one of the (up to MAX_SITES) obstacles that at least MIN_SHARE of
-    them crash on; the last item is why not, where fewer than two sites are that common; None where the
-    obstacle set names no parts or the budget cannot pay for the rollouts."""
-    if loop.sets.obstacle_part(np.zeros((1, states.shape[1]))) == [None]:
+class Sites(NamedTuple):
+    """The samples kept (those that crash on a common site), each one's site index, each site's trait;
+    `why`: why the mode is not split by site (then the rest is None)."""
+
+    keep: np.ndarray | None
+    labels: np.ndarray | None
+    traits: list | None
+    why: str | None = None
+
+
+def _by_crash_site(loop, states: np.ndarray, variant, dt: float, max_renders: float) -> Sites | None:
+    """For a reach-avoid mode, its samples grouped by the obstacle their failing rollouts crash on: the
+    (up to MAX_SITES) ones that at least MIN_SHARE of them hit, with a reason where fewer than two are
+    that common; None where the obstacle set names no parts or the budget cannot pay for the rollouts."""
+    if not loop.sets.names_parts():
         return None
     horizon = variant.spec.analysis.horizon
     if len(states) * int(np.ceil(horizon / dt - 1e-9)) > max_renders:
         return None
-    ro = loop.rollout(states, horizon, dt, hold=True, live_only=True)
-    crashed = np.flatnonzero(np.isfinite(ro.failure_time))
-    site = [None] * len(states)
-    for i, name in zip(crashed, loop.sets.obstacle_part(ro.states[-1][crashed]) if len(crashed) else []):
-        site[i] = name
+    site = loop.sets.hits(loop.rollout(states, horizon, dt, hold=True, live_only=True))
     counts = Counter(p for p in site if p is not None)
     n = len(states)
     big = [p for p, c in counts.most_common(MAX_SITES) if c / n >= MIN_SHARE]
-    said = ", ".join(f"{p} {c}" for p, c in counts.most_common(3))
     if len(big) < 2:
-        return None, None, None, (f"one crash site: of the failing loop's rollouts from the {n} samples, "
-                                  f"{len(crashed)} crash ({said or 'none'}), fewer than two sites with "
-                                  f"{MIN_SHARE:.0%} of them")
+        said = ", ".join(f"{p} {c}" for p, c in counts.most_common(3))
+        return Sites(None, None, None, f"one crash site: of the failing loop's rollouts from the {n} samples, "
+                     f"{sum(counts.values())} crash ({said or 'none'}), fewer than two sites with {MIN_SHARE:.0%} "
+                     "of them")
     keep = np.array([p in big for p in site])
     labels = np.array([big.index(p) for p in site if p in big])
-    traits = [(f"the failing loop hits the {p} ({counts[p]} of {n} samples)", None) for p in big]
-    return keep, labels, traits, None
+    return Sites(keep, labels, [(f"the failing loop hits the {p} ({counts[p]} of {n} samples)", None) for p in big])
 
 
 def _part_cuts(parts, images, pose, states, loop, loop_r, data) -> tuple[np.ndarray, list[str], str]:

@@ -28,6 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .attribution import rect_json
+from .region_parts import shown
+
 VISIBLE_PIXELS = 4  # a part is in view in a frame when it covers at least this many pixels
 VISIBLE_SHARE = 0.001  # and at least this share of the image (a few far-off pixels are not "in view")
 
@@ -361,9 +364,6 @@ def explain_in_parts(loop, counter, budget, x0: np.ndarray, horizon: float, dt: 
 def _region_in_parts(region, labels: np.ndarray, parts, run, cf: dict) -> dict:
     """The occlusion box's parts at the frames, and one rollout with its removable ones taken out
     together (a single part's outcome reused from the counterfactuals)."""
-    from .attribution import rect_json
-    from .region_parts import shown
-
     rows = shown(labels, parts.names, region)
     removed = [r["part"] for r in rows if r["part"] in parts.removable]
     known = {(t["part"],): t for t in cf["tried"] + cf["controls"]}

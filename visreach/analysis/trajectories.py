@@ -138,11 +138,7 @@ def simulate(variant, x0: np.ndarray, horizon: float | None = None, dt: float = 
     t0 = time.perf_counter()
     try:
         ro = cl.rollout(x0, horizon, dt, keep_observations=True, hold=True)
-        crashed = np.isfinite(ro.failure_time)
-        hits = [None] * x0.shape[0]
-        if crashed.any() and variant.spec.analysis.type == "brat":
-            for b, name in zip(np.flatnonzero(crashed), cl.sets.obstacle_part(ro.states[-1][crashed])):
-                hits[b] = name
+        hits = cl.sets.hits(ro)
     finally:
         if own:
             cl.close()

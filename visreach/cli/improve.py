@@ -60,8 +60,8 @@ _EPS = click.FloatRange(min=0, max=1, min_open=True, max_open=True)
 @set_option
 @quiet_option
 def improve(spec, run, rounds, out, variant, mode, labels, samples, sampling, exclude_band, held_out, epochs, repeat,
-            original, safe_labels, focus, max_false_fire, seed, workers, write_report, then_certify, epsilon, confidence, tube_samples,
-            band_samples, overrides, quiet):
+            original, safe_labels, focus, max_false_fire, seed, workers, write_report, then_certify, epsilon, confidence,
+            tube_samples, band_samples, overrides, quiet):
     """Round after round: a data set from the run's tube, retraining (and/or a monitor), the round's spec
     re-verified on the run's grid, and what changed against round 0 (OUT/improve.json)."""
     from ..core.errors import UserError

@@ -100,12 +100,7 @@ class RolloutWorker:
     def _hits(self, ro) -> tuple:
         if self.job.variant.spec.analysis.type != "brat":
             return ()
-        hits = [None] * len(ro.failed)
-        crashed = np.isfinite(ro.failure_time)
-        if crashed.any():
-            for b, name in zip(np.flatnonzero(crashed), self.loop.sets.obstacle_part(ro.states[-1][crashed])):
-                hits[b] = name
-        return tuple(hits)
+        return tuple(self.loop.sets.hits(ro))
 
     def close(self) -> float:
         self.loop.close()

@@ -43,6 +43,7 @@ class ProblemSets:
         spec, system = variant.spec, variant.system
         states, parameters = system.states, system.parameters
         self.sources = [choice.create(system) for choice in variant.set_sources]
+        self.n_states = len(states)
         if spec.analysis.type == "brat":
             self.target = condition_level([spec.goal], states, parameters)
             sources = iter(self.sources)
@@ -70,6 +71,20 @@ class ProblemSets:
             for k in np.flatnonzero(level < best):
                 best[k], out[k] = level[k], names[k]
         return out
+
+    def names_parts(self) -> bool:
+        """Whether some obstacle set source names its parts, so that `hits` can say what a rollout hit."""
+        return self.obstacle is not None and self.obstacle_part(np.zeros((1, self.n_states)))[0] is not None
+
+    def hits(self, ro) -> list[str | None]:
+        """For a batched rollout, the named obstacle part each rollout that ended in the obstacle set hit;
+        None for the others, and for every rollout of a problem without obstacles."""
+        hits: list[str | None] = [None] * len(ro.failed)
+        crashed = np.flatnonzero(np.isfinite(ro.failure_time))
+        if self.obstacle is not None and len(crashed):
+            for b, name in zip(crashed, self.obstacle_part(ro.states[-1][crashed])):
+                hits[b] = name
+        return hits
 
     def close(self) -> None:
         for source in self.sources:

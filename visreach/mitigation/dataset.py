@@ -118,6 +118,7 @@ def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Call
     from ..core.progress import Reporter
 
     from ..analysis.data import from_h5
+    from ..analysis.failures import on_grid
 
     if options.sampling not in SAMPLINGS:
         raise UserError(f"--sampling: one of {', '.join(SAMPLINGS)} (got {options.sampling!r})")
@@ -148,8 +149,6 @@ def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Call
             if options.focus not in datas:
                 raise UserError(f"--focus: {options.focus!r} is not a variant of {run}/results.h5 "
                                 f"(run has {', '.join(datas)})")
-            from ..analysis.failures import on_grid
-
             both = (d.tube & on_grid(datas[options.focus], d.grid)).reshape(-1)
             allowed = ~both if allowed is None else allowed & ~both
             log(f"dataset: --focus {options.focus}: {int(both.sum())} of the {int(d.tube.sum())} failing nodes of "

@@ -71,8 +71,12 @@ class Plan:
 
 
 def make_plan(loaded: LoadedSpec, datas: dict, options: Options, run: Path) -> Plan:
+    from .retrain import SAFE_LABELS
+
     if options.mode not in MODES:
         raise UserError(f"--mode: one of {', '.join(MODES)} (got {options.mode!r})")
+    if options.safe_labels not in SAFE_LABELS:  # before any round renders, not at its retraining
+        raise UserError(f"--safe-labels: one of {', '.join(SAFE_LABELS)} (got {options.safe_labels!r})")
     v = options.variant
     if v not in loaded.variants:
         raise UserError(f"--variant: no variant named {v!r} (variants: {', '.join(loaded.variants)})")
