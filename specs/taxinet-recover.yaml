@@ -47,6 +47,9 @@ policy:
     # on the safe states at 5 m/s, 99.5% of the vision-induced cells removed; 0.99 fired on 2.2%
     threshold: 0.995
     fallback: {law: {phi: "clip(-2 * he, -30, 30)", a: "2 * (5 - v)"}}
+    # A stopped aircraft stays where it is (v' = 0 at v = 0) under any control, so a fire there has
+    # nothing to mitigate: the monitor is armed only while moving (the speed is the aircraft's own).
+    armed: "v > 0"
 
 failure: abs(px) >= 10
 
@@ -78,6 +81,7 @@ variants:
         classifier: models/taxinet_monitor_morning.pt
         threshold: 0.995
         fallback: {law: {phi: "-0.74 * cte - 0.44 * he", a: -3.0}}
+        armed: "v > 0"
   slow:
     policy:
       type: monitored
@@ -88,6 +92,7 @@ variants:
         classifier: models/taxinet_monitor_morning.pt
         threshold: 0.995
         fallback: {law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (1 - v)"}}
+        armed: "v > 0"
   unmonitored:
     policy:
       type: tiny-taxinet
@@ -107,6 +112,7 @@ variants:
         # safe states at 5 m/s, 95.6% of the vision-induced cells removed (0.998: 2.1%, 96.3%)
         threshold: 0.999
         fallback: {law: {phi: "clip(-2 * he, -30, 30)", a: "2 * (5 - v)"}}
+        armed: "v > 0"
   night-unmonitored:
     sensor: {config: {time_of_day: 21.0}}
     policy:

@@ -93,6 +93,7 @@ def test_a_classifier_of_another_shape_names_both(monitor_file, ideal_run, tmp_p
     ({"fallback": {"policy": {"type": "state-feedback"}}}, "the state-feedback policy's config.law: this key is required"),
     ({"classifier": "missing.pt"}, "no such file"),
     ({"inner": {"type": "nope"}}, "no policy plugin named 'nope'"),
+    ({"armed": "v > 0"}, "policy.config.armed: unknown name 'v'"),  # v is a control here, not a state
 ])
 def test_bad_configs_are_refused_by_validate(monitor_file, tmp_path, capsys, config, message):
     path, _ = monitor_file

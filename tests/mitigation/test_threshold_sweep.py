@@ -169,3 +169,31 @@ def test_the_recommended_threshold_is_read_off_the_curve(run):
     best = max(ok, key=lambda p: (p["vision_removed"], -p["threshold"]))["threshold"]
     assert recommend(points, budget)["all"] == best
     assert recommend(points, -1.0)["all"] is None
+
+
+def test_an_armed_monitor_fires_only_where_armed_and_the_sweep_keeps_to_it(run, tmp_path):
+    """`armed: "v > 0"`: a stopped aircraft (v' = 0 there) moves under no control, so disarming the
+    monitor at v = 0 leaves the tube as it is, bit for bit, and takes every false fire there away; a
+    sweep point of the armed run is the tube that re-verifying the armed loop at that threshold gives."""
+    tmp, spec, loaded, result = run
+    armed = load_spec(spec, ("policy.config.armed=v > 0",))
+    (fresh,) = verify(armed, tmp_path / "armed", workers=1, variants=["nominal"], log=lambda _m: None)
+    score = fresh.sampled["diagnostics/monitor_score"]
+    fires = fresh.sampled["diagnostics/monitor_fires"] > 0.5
+    moving = fresh.variant.sample_grid.states()[:, 3].reshape(fires.shape) > 0
+    assert fires.any() and not fires[~moving].any()
+    np.testing.assert_array_equal(fires, (score >= 0.5) & moving)
+    np.testing.assert_array_equal(fresh.failing, result.point(0.5).tube)
+
+    for name in ("unmonitored", "ideal"):  # the sweep reads them from the same folder
+        verify(armed, tmp_path / "armed", workers=1, variants=[name], log=lambda _m: None)
+    swept = sweep(armed, tmp_path / "armed", "nominal", [0.5, 0.95], log=lambda _m: None)
+    again = load_spec(spec, ("policy.config.armed=v > 0", "policy.config.threshold=0.95"))
+    (at95,) = verify(again, tmp_path / "armed95", workers=1, variants=["nominal"], log=lambda _m: None)
+    np.testing.assert_array_equal(swept.point(0.95).tube, at95.failing)
+    plain = from_h5(tmp / "run", loaded)["unmonitored"]
+    safe = ~on_grid(plain, fresh.variant.sample_grid)
+    unarmed = score >= 0.5
+    assert unarmed[safe & ~moving].any()  # the unarmed monitor fired on stopped, safe states
+    assert swept.point(0.5).record["false_fires"]["all"] == pytest.approx(float(fires[safe].mean()))
+    assert swept.point(0.5).record["false_fires"]["all"] < result.point(0.5).record["false_fires"]["all"]

@@ -2,7 +2,7 @@
 
 A `monitored` run stores, per sampled state, the classifier's score (`monitor_score`) and the field
 f(x, pi(x)) of the monitored loop at the run's threshold t. At a threshold t' >= t the loop is the
-same except at the states whose score lies in [t, t'): there the fallback no longer acts and the
+same except at the states whose score lies in [t, t') (and whose monitor is armed): there the fallback no longer acts and the
 inner policy alone steers, and the inner policy alone is another variant of the run (e.g.
 `unmonitored`), sampled at the same states from the same observations. So the loop's field at t' is
 the run's monitored field where score >= t' or score < t, and the inner variant's field where
@@ -156,6 +156,13 @@ def _false_fires(fires: np.ndarray, safe: np.ndarray, v: Variant) -> dict:
     return out
 
 
+def _armed(v: Variant) -> np.ndarray:
+    """Where the variant's monitor may fire at all (its `armed`), on the sample grid."""
+    g = v.sample_grid
+    mask = v.policy.registration.cls.armed_at(v.policy.config, v.system, g.states())
+    return mask.reshape(g.shape)
+
+
 def _solve(v: Variant, field_: np.ndarray):
     from ..core.engine import solve_variant
     from ..core.progress import Reporter
@@ -205,7 +212,8 @@ def sweep(loaded: LoadedSpec, run: Path, name: str, thresholds: list[float] | No
     _same_as_results(inner, run, alone)
     score = np.asarray(mon["diagnostics/monitor_score"], dtype=np.float64)
     fired = np.asarray(mon["diagnostics/monitor_fires"]) > 0.5
-    if not np.array_equal(fired, score >= t0):  # the stored field is not the one at the spec's threshold
+    armed = _armed(v)
+    if not np.array_equal(fired, (score >= t0) & armed):  # the stored field is not the one at the spec's threshold
         raise UserError(f"{run}: variant {name}'s stored fires do not match its threshold {t0:g}; re-run verify")
     base = datas[inner_name]
     tube0 = on_grid(base, v.grid)
@@ -228,7 +236,7 @@ def sweep(loaded: LoadedSpec, run: Path, name: str, thresholds: list[float] | No
     points = []
     for k, t in enumerate(wanted):
         t1 = time.perf_counter()
-        fires = score >= t
+        fires = (score >= t) & armed
         # where the run's monitor fired but this threshold's does not, the inner policy alone steers
         handed_back = fired & ~fires
         field_ = np.where(handed_back[..., None], alone["field"], mon["field"])

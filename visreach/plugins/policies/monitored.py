@@ -8,9 +8,13 @@ over when the classifier fires (Gupta, Chakraborty and Bansal 2023).
         classifier: models/taxinet_monitor.pt      # from `visreach train-monitor`
         threshold: 0.5
         fallback: {law: {phi: "-0.74 * cte - 0.44 * he", v: 1.0}}   # or {policy: {type, config}}
+        armed: "v > 0"          # optional: where the monitor is consulted at all (default: everywhere)
 
 A fallback law is written over the inner policy's diagnostics (its estimates), the states and the
-parameters. Every state's diagnostics hold the inner's, plus `monitor_score` (the classifier's failure
+parameters. `armed` is an expression over the states and parameters, true (non-zero) where the monitor
+may fire: a controller knows its own speed without the camera, and a stopped aircraft's fallback
+changes nothing, so a monitor that fires there raises an alarm with nothing to mitigate. Every state's
+diagnostics hold the inner's, plus `monitor_score` (the classifier's failure
 probability) and `monitor_fires` (1 where the fallback acted), so the report maps where it fires.
 """
 
@@ -77,6 +81,9 @@ class MonitoredConfig(BaseModel):
     classifier: str = Field(description="Monitor file from `visreach train-monitor`, relative to the spec's folder.")
     threshold: float = Field(0.5, ge=0.0, le=1.0, description="The fallback acts where the failure probability >= this.")
     fallback: Fallback = Field(description="What acts when the monitor fires.")
+    armed: str | None = Field(
+        None, description="Where the monitor may fire: an expression over the states and parameters, true where "
+                          "non-zero (e.g. \"v > 0\"); everywhere when omitted.")
 
     @field_validator("classifier")
     @classmethod
@@ -130,6 +137,23 @@ class MonitoredPolicy(Policy):
                              where=[f"policy.config.fallback.law.{c}" for c in system.controls])
 
     @classmethod
+    def armed_function(cls, config: MonitoredConfig, system: System) -> BatchFunction | None:
+        """`armed` compiled over the states: [B, n_states] -> [B, 1], non-zero where the monitor may fire."""
+        if config.armed is None:
+            return None
+        return BatchFunction([config.armed], inputs=list(system.states), parameters=system.parameters,
+                             where=["policy.config.armed"])
+
+    @classmethod
+    def armed_at(cls, config: MonitoredConfig, system: System, states: np.ndarray) -> np.ndarray:
+        """Where the monitor may fire, per state [B] (all True without `armed`)."""
+        fn = cls.armed_function(config, system)
+        states = np.asarray(states, dtype=np.float64)
+        if fn is None:
+            return np.ones(len(states), dtype=bool)
+        return np.asarray(fn(states), dtype=np.float64).reshape(len(states)) != 0.0
+
+    @classmethod
     def check(cls, config: MonitoredConfig, system: System) -> None:
         from pathlib import Path
 
@@ -144,6 +168,7 @@ class MonitoredPolicy(Policy):
         from .monitor_file import check as check_monitor
 
         check_monitor(Path(config.classifier))
+        cls.armed_function(config, system)
 
     def __init__(self, config: MonitoredConfig, system: System):
         from pathlib import Path
@@ -163,6 +188,7 @@ class MonitoredPolicy(Policy):
         else:
             self.law = self._fallback_law(config, system)
         self.net, self.header = monitor_net.load(Path(config.classifier))
+        self._armed = self.armed_function(config, system)
         self._shapes: tuple | None = None
 
     def score(self, observations: np.ndarray) -> np.ndarray:
@@ -208,6 +234,8 @@ class MonitoredPolicy(Policy):
         parts = self._unpack(features)
         score = features[:, -1]
         fires = score >= self.config.threshold
+        if self._armed is not None:
+            fires &= np.asarray(self._armed(np.asarray(states, dtype=np.float64)), dtype=np.float64).reshape(len(states)) != 0.0
         inner = self.inner.act(parts[0], states)
         m = len(self.system.controls)
         controls = np.asarray(inner.controls, dtype=np.float64).reshape(len(states), m).copy()
