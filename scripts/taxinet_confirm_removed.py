@@ -5,7 +5,7 @@ cell from both tubes' boundaries, rolled out with the real camera and networks a
 the unmonitored one leaves it.
 
     python scripts/taxinet_confirm_removed.py SPEC RUN_DIR [--variant nominal] [--also slow,ideal]
-        [--n 20] [--seconds 40] [--set KEY=VALUE ...]
+        [--n 20] [--seconds 40] [--cells removed|newly [--with-band]] [--set KEY=VALUE ...]
 
 A retrained network is verified in another run (`visreach improve`'s round-K/run, with its own spec):
 there give that spec and run, `--variant unmonitored`, and the round-0 spec and run as
@@ -37,6 +37,8 @@ def main() -> None:
     ap.add_argument("--cells", choices=("removed", "newly"), default="removed",
                     help="roll out from removed vision-induced cells, or from newly failing ones (more than one cell "
                          "from the original tube's boundary)")
+    ap.add_argument("--with-band", action="store_true",
+                    help="--cells newly: every newly failing cell, those within one cell of the boundary too")
     ap.add_argument("--base-spec", help="the spec of the run with the original network (default: SPEC)")
     ap.add_argument("--base-run", help="that run (default: RUN)")
     ap.add_argument("--unmonitored", default="unmonitored",
@@ -53,7 +55,9 @@ def main() -> None:
     removed = base.tube & ~on_grid(base_datas["ideal"], grid) & ~tube
     removed &= ~near_boundary(base.tube, 1, grid.periodic) & ~near_boundary(tube, 1, grid.periodic)
     if args.cells == "newly":  # the other way: cells the variant fails from and the original did not
-        removed = tube & ~base.tube & ~near_boundary(base.tube, 1, grid.periodic)
+        removed = tube & ~base.tube
+        if not args.with_band:
+            removed &= ~near_boundary(base.tube, 1, grid.periodic)
     at5 = np.zeros_like(removed)
     at5[..., -1] = True  # the last speed node: 5 m/s
     pool = np.flatnonzero(removed & at5)

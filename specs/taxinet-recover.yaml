@@ -13,7 +13,7 @@ description: >
   1 m/s, the same steering: only delays failures), unmonitored (the network alone), night and
   night-unmonitored (the same at time_of_day 21, with a night classifier) and ideal. Each classifier is
   trained on records from a grid offset from this spec's, none of them on a pose of its sample grids
-  (`dataset --avoid`, `train-monitor --verify`).
+  (`dataset --avoid`, `train-monitor --verify`), and armed only while the aircraft moves.
 
 system:
   states:
