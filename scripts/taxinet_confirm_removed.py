@@ -49,6 +49,9 @@ def main() -> None:
     datas = from_h5(args.run, loaded)
     base_loaded = load_spec(args.base_spec, tuple(args.overrides)) if args.base_spec else loaded
     base_datas = from_h5(args.base_run, base_loaded) if args.base_run else datas
+    for name, held in ((um, base_datas), (args.variant, datas), ("ideal", base_datas)):
+        if name not in held:
+            ap.error(f"the run holds no variant {name!r} (it holds {', '.join(held)})")
     base, d = base_datas[um], datas[args.variant]
     grid = base.grid
     tube = on_grid(d, grid)

@@ -28,6 +28,9 @@ def main() -> None:
     args = ap.parse_args()
     loaded = load_spec(args.spec, tuple(args.overrides))
     datas = from_h5(args.run, loaded)
+    for name in (args.unmonitored, "ideal"):
+        if name not in datas:
+            ap.error(f"the run holds no variant {name!r} (it holds {', '.join(datas)})")
     base, ideal = datas[args.unmonitored], datas["ideal"]
     vision = base.tube & ~on_grid(ideal, base.grid)
     band = near_boundary(base.tube, 1, base.grid.periodic)
