@@ -95,6 +95,13 @@ class MonitoredConfig(BaseModel):
         return str(p if p.is_absolute() or base is None else Path(base) / p)
 
 
+def _armed_mask(fn: BatchFunction | None, states: np.ndarray) -> np.ndarray:
+    states = np.asarray(states, dtype=np.float64)
+    if fn is None:
+        return np.ones(len(states), dtype=bool)
+    return fn(states).reshape(len(states)) != 0.0
+
+
 def _registration(name: str):
     from ...core.registry import get_registry
 
@@ -147,11 +154,7 @@ class MonitoredPolicy(Policy):
     @classmethod
     def armed_at(cls, config: MonitoredConfig, system: System, states: np.ndarray) -> np.ndarray:
         """Where the monitor may fire, per state [B] (all True without `armed`)."""
-        fn = cls.armed_function(config, system)
-        states = np.asarray(states, dtype=np.float64)
-        if fn is None:
-            return np.ones(len(states), dtype=bool)
-        return np.asarray(fn(states), dtype=np.float64).reshape(len(states)) != 0.0
+        return _armed_mask(cls.armed_function(config, system), states)
 
     @classmethod
     def check(cls, config: MonitoredConfig, system: System) -> None:
@@ -234,8 +237,7 @@ class MonitoredPolicy(Policy):
         parts = self._unpack(features)
         score = features[:, -1]
         fires = score >= self.config.threshold
-        if self._armed is not None:
-            fires &= np.asarray(self._armed(np.asarray(states, dtype=np.float64)), dtype=np.float64).reshape(len(states)) != 0.0
+        fires &= _armed_mask(self._armed, states)
         inner = self.inner.act(parts[0], states)
         m = len(self.system.controls)
         controls = np.asarray(inner.controls, dtype=np.float64).reshape(len(states), m).copy()
