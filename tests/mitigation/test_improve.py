@@ -195,3 +195,24 @@ def test_bad_inputs_are_refused_before_anything_runs(start, tmp_path, capsys):
     with pytest.raises(UserError, match="has no network to retrain"):
         improve(ideal, tmp_path / "ideal", tmp_path / "loop", 1, Options(), log=quiet)
     assert not (tmp_path / "loop").exists() and not (run_dir / "improve").exists()  # nothing written
+
+
+def test_aggregate_trains_each_round_on_every_rounds_data_so_far(start, tmp_path):
+    """--aggregate (DAgger): round 2 fine-tunes on round 1's train split and its own, counted here from the
+    data sets' files; round 1 has only its own."""
+    loaded, run_dir = start
+    out = tmp_path / "loop"
+    improve(loaded, run_dir, out, 2, Options(samples=100, epochs=1, aggregate=True), workers=1, log=quiet)
+
+    def train_records(k):
+        with h5py.File(out / f"round-{k}" / "data.h5", "r") as fh:
+            return int((fh["split"][...] == 0).sum())
+
+    n1, n2 = train_records(1), train_records(2)
+    r1, r2 = (json.loads((out / f"round-{k}" / "round.json").read_text()) for k in (1, 2))
+    assert r1["data"]["trained_on"] == n1 and r1["data"]["aggregated_rounds"] == []
+    assert r2["data"]["trained_on"] == n1 + n2 and r2["data"]["aggregated_rounds"] == [1]
+    net = json.loads((out / "round-2" / "network.json").read_text())
+    assert net["earlier_data"] == [str(out / "round-1" / "data.h5")]
+    assert net["failing_records"] + net["safe_records"] == n1 + n2
+    assert r2["leakage"]["checked"] and r2["leakage"]["shared_poses"] == 0

@@ -302,6 +302,22 @@ def read(path: Path, split: int | None = None) -> Records:
         raise UserError(f"{path}: damaged data set ({exc})") from None
 
 
+def concat(parts: list[Records]) -> Records:
+    """Several data sets' records as one (the first one's spec and fingerprint; check each against the
+    variant with `check_matches` first)."""
+    from dataclasses import replace
+
+    first = parts[0]
+    if len(parts) == 1:
+        return first
+    other = [i for i, p in enumerate(parts) if p.names != first.names or p.observations.shape[1:] != first.observations.shape[1:]]
+    if other:
+        raise UserError(f"data sets {other} hold other states or observations than the first "
+                        f"({', '.join(first.names)}; {list(first.observations.shape[1:])})")
+    return replace(first, **{f: np.concatenate([getattr(p, f) for p in parts])
+                             for f in ("observations", "states", "label", "value", "variant", "split")})
+
+
 def check_matches(records: Records, variant: Variant, path: Path) -> None:
     """Refuse a data set made from another spec's states, sensor or failure set."""
     if records.fingerprint != fingerprint(variant):

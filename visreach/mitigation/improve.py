@@ -54,6 +54,7 @@ class Options:
     original: str = ""  # the network's original training cache, mixed in ("" for none)
     safe_labels: str = "truth"  # retrain: the safe records' labels, their true states or the original's estimates
     focus: bool = False  # failing records only where the reference's tube does not fail (the vision-induced)
+    aggregate: bool = False  # retrain on every round's data so far (DAgger), not the round's alone
     max_false_fire: float = 0.02  # monitor: the threshold is the held-out sweep's recommendation for this
     seed: int = 0
 
@@ -96,9 +97,12 @@ def make_plan(loaded: LoadedSpec, datas: dict, options: Options, run: Path) -> P
                                 f"a variant with that policy; the spec has no variant {labels!r} "
                                 f"(variants: {', '.join(loaded.variants)})")
             check_watched(loaded, v, labels, "--labels")
-    elif options.labels:
+    if options.aggregate and options.mode == "monitor":
+        raise UserError("--aggregate: only with --mode retrain or both (a monitor learns where the current loop "
+                        "fails, which earlier rounds' labels no longer say)")
+    if options.labels and options.mode == "retrain":
         raise UserError("--labels: only with --mode monitor or both (retraining learns from the variant's own tube)")
-    elif policy == "monitored":
+    if options.mode == "retrain" and policy == "monitored":
         raise UserError(f"--mode retrain: variant {v!r}'s policy is monitored; its network belongs to the watched "
                         "policy, whose failures another variant's tube holds: use --mode both (the network and "
                         "the monitor) or --mode monitor, with --labels naming that variant")
@@ -297,14 +301,19 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
         avoid=f"{loaded.name} (its sample grids)", focus=plan.reference if options.focus else ""),
         log=log, reporter=reporter, avoid=loaded)
     times["dataset_s"] = round(time.perf_counter() - t, 1)
-    train = dataset.read(data, split=0)
-    leak = leakage.check(train.states, train.names, loaded, f"round {k}'s train split")
+    # with --aggregate, the earlier rounds' data sets are trained on too: their train splits were checked in
+    # their rounds against the same verification grids, and are checked again here, together
+    earlier = tuple(folder.parent / f"round-{j}" / "data.h5" for j in range(1, k)) if options.aggregate else ()
+    train = dataset.concat([dataset.read(p, split=0) for p in (data,) + earlier])
+    leak = leakage.check(train.states, train.names, loaded,
+                         f"round {k}'s train split" + (f" and rounds 1-{k - 1}'s" if earlier else ""))
     leakage.refuse(leak, False, option="improve")
     # 2-3. train, and the round's spec that names what was trained
     t = time.perf_counter()
     spec_data = round_spec.repoint(round_spec.raw(prev_loaded), prev_loaded.spec_dir, folder)
     record = {"round": k, "run": str(folder / "run"), "spec": str(folder / round_spec.FILE),
-              "data": {k2: exported[k2] for k2 in ("records", "fails", "safe", "held_out")},
+              "data": {**{k2: exported[k2] for k2 in ("records", "fails", "safe", "held_out")},
+                       "trained_on": len(train.label), "aggregated_rounds": list(range(1, k)) if earlier else []},
               "leakage": {"shared_poses": leak.get("shared_poses", 0), "checked": leak["checked"],
                           "said": leakage.describe(leak)}}
     changed = []
@@ -316,7 +325,7 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
         r = retrain(prev_loaded.variants[plan.network], data, weights,
                     Path(options.original) if options.original else None, epochs=options.epochs,
                     repeat=options.repeat, seed=options.seed + k, log=log, leakage=leak,
-                    safe_labels=options.safe_labels)
+                    safe_labels=options.safe_labels, earlier=earlier)
         for name in dict.fromkeys([plan.variant, plan.network]):
             holder = round_spec.weights_holder(round_spec.policy_of(spec_data, name), f"--variant {name}")
             holder["weights"] = weights.name

@@ -50,15 +50,19 @@ SAFE_LABELS = ("truth", "original")
 
 def retrain(variant: Variant, data: Path, out: Path, original: Path | None = None, epochs: int = 40,
             lr: float = 5e-4, repeat: int = 4, seed: int = 0, log: Callable[[str], None] = print,
-            leakage: dict | None = None, safe_labels: str = "truth") -> dict:
+            leakage: dict | None = None, safe_labels: str = "truth", earlier: tuple[Path, ...] = ()) -> dict:
+    """Fine-tune the variant's network on `data`'s train split (and the train splits of `earlier` data
+    sets, as a DAgger loop aggregates its rounds), measure it on `data`'s held-out split, write it to `out`."""
     import torch
 
     if safe_labels not in SAFE_LABELS:
         raise UserError(f"--safe-labels: one of {', '.join(SAFE_LABELS)} (got {safe_labels!r})")
 
     t0 = time.perf_counter()
-    records = dataset.read(data, split=0)  # the held-out split is never read here
-    dataset.check_matches(records, variant, data)
+    parts = [(p, dataset.read(p, split=0)) for p in (data,) + tuple(earlier)]  # held-out splits never read here
+    for p, part in parts:
+        dataset.check_matches(part, variant, p)
+    records = dataset.concat([part for _, part in parts])
     policy = variant.policy.create(variant.system)
     try:
         network = getattr(policy, "network", None)
@@ -116,7 +120,8 @@ def retrain(variant: Variant, data: Path, out: Path, original: Path | None = Non
         for kind, (hx, hy) in held_sets.items():
             held_out[f"rmse_on_{kind}_before"] = dict(zip(estimates, held_before[kind]))
             held_out[f"rmse_on_{kind}_after"] = dict(zip(estimates, _rmse(net, hx, hy)))
-        record = {"data": str(data), "original": str(original) if original else None, "epochs": epochs, "lr": lr,
+        record = {"data": str(data), "earlier_data": [str(p) for p in earlier],
+                  "original": str(original) if original else None, "epochs": epochs, "lr": lr,
                   "repeat": repeat, "seed": seed, "safe_labels": safe_labels, "failing_records": int(fails.sum()),
                   "safe_records": int((~fails).sum()), "original_records": n_orig,
                   "rmse_on_failing_before": dict(zip(estimates, before)),
