@@ -75,3 +75,26 @@ def test_the_held_out_building_is_refused(tmp_path):
         dagger.collect(SPECS / "layouts" / "studio.yaml", [(6.0, 4.5)], WEIGHTS, 2, 5, np.random.default_rng(0))
     with pytest.raises(UserError, match="studio: it has no train rooms"):
         dagger.main(["--work", str(tmp_path), "--init", str(WEIGHTS), "--building", "studio", "--only", "collect"])
+
+
+def test_colour_jitter_changes_colours_not_the_scene():
+    """`train --augment`: real rendered office images, each recoloured on its own, the same way for the same
+    seed, within 0-255; within an image and channel the order of pixels' brightness is kept (the scene's
+    edges are where they were)."""
+    import torch
+
+    from visreach.plugins.policies.waypoint_nav.train import jitter
+
+    images = torch.from_numpy(render(SPECS / "layouts" / "office.yaml",
+                                     np.array([[4.0, 4.0, 0.0], [4.0, 4.0, 1.5], [4.0, 4.0, 3.0]]), 32, 32))
+    a = jitter(images, torch.Generator().manual_seed(0), 0.4)
+    b = jitter(images, torch.Generator().manual_seed(0), 0.4)
+    assert torch.equal(a, b) and a.shape == images.shape
+    assert float(a.min()) >= 0 and float(a.max()) <= 255
+    change = (a - images.float()).abs().mean(dim=(1, 2, 3))
+    assert (change > 1.0).all()  # every image recoloured
+    # edges: a pixel brighter than its right neighbour in one channel stays at least as bright, bar clipping
+    orig, new = images.float()[..., 1], a[..., 1]
+    brighter = (orig[:, :, :-1] - orig[:, :, 1:]) > 30
+    unclipped = (new[:, :, :-1] < 255) & (new[:, :, 1:] > 0)
+    assert brighter.any() and bool((new[:, :, :-1] >= new[:, :, 1:])[brighter & unclipped].all())

@@ -166,8 +166,19 @@ def errors_by_building(net, images, rows, building: np.ndarray, names: list[str]
     return {names[int(b)]: errors(net, images, rows[of == b], feats) for b in np.unique(of)}
 
 
-def train(net, images, rows, epochs, lr, batch, seed, log=print):
-    """Adam over batches of `batch` images with all their labels, so each image is encoded once per step."""
+def jitter(images: torch.Tensor, gen: torch.Generator, strength: float) -> torch.Tensor:
+    """Each image's colours changed at random, per channel and overall ([B, H, W, 3], 0-255): another
+    building's walls and floors differ from the training ones in colour and brightness more than in shape."""
+    b = len(images)
+    gain = 1.0 + strength * (2 * torch.rand(b, 1, 1, 3, generator=gen) - 1)
+    scale = 1.0 + 0.5 * strength * (2 * torch.rand(b, 1, 1, 1, generator=gen) - 1)
+    offset = 40.0 * strength * (2 * torch.rand(b, 1, 1, 1, generator=gen) - 1)
+    return (images.float() * gain * scale + offset).clamp(0.0, 255.0)
+
+
+def train(net, images, rows, epochs, lr, batch, seed, log=print, augment: float = 0.0):
+    """Adam over batches of `batch` images with all their labels, so each image is encoded once per step;
+    with `augment` > 0, each batch's colours jittered by that strength (`jitter`)."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-5)
@@ -180,6 +191,7 @@ def train(net, images, rows, epochs, lr, batch, seed, log=print):
     r = torch.from_numpy(rows)
     n = len(rows)
     t_start = time.perf_counter()
+    gen = torch.Generator().manual_seed(seed)
     for ep in range(epochs):
         net.train()
         perm = rng.permutation(len(images))
@@ -191,7 +203,8 @@ def train(net, images, rows, epochs, lr, batch, seed, log=print):
                 continue
             local = np.searchsorted(chosen[np.argsort(chosen)], image_of[row_idx])
             sorted_imgs = chosen[np.argsort(chosen)]
-            feats = net.encode(imgs[torch.from_numpy(sorted_imgs)])
+            batch_imgs = imgs[torch.from_numpy(sorted_imgs)]
+            feats = net.encode(jitter(batch_imgs, gen, augment) if augment > 0 else batch_imgs)
             b = r[torch.from_numpy(row_idx)]
             pred = net.waypoint(feats[torch.from_numpy(local)], b[:, 1:3], b[:, 3], b[:, 4])
             loss = _loss(pred, b[:, 5:8])
@@ -288,6 +301,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--width", type=int, default=64)
     ap.add_argument("--height", type=int, default=64)
     ap.add_argument("--lookahead", type=float, default=1.0, help="expert look-ahead along the optimal path (m)")
+    ap.add_argument("--augment", type=float, default=0.0,
+                    help="colour jitter while training: per-channel gain 1 +- A, brightness 1 +- A/2, offset +- 40 A (0: none)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--data", type=Path, default=None, help="cache of the rendered data set (.npz); reused if present")
@@ -331,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     net = WaypointNet((args.height, args.width), V_MAX, OMEGA_MAX)
     t1 = time.perf_counter()
-    train(net, tr_img, tr_rows, args.epochs, args.lr, args.batch, args.seed)
+    train(net, tr_img, tr_rows, args.epochs, args.lr, args.batch, args.seed, augment=args.augment)
     t2 = time.perf_counter()
     tr_f, te_f = features(net, tr_img), features(net, te_img)
     tr_err, te_err = errors(net, tr_img, tr_rows, tr_f), (errors(net, te_img, te_rows, te_f) if len(te_rows) else {})
@@ -365,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
         "expert": {"method": "fast marching (scikit-fmm) on a 0.05 m raster", "inflate_m": INFLATE,
                    "lookahead_m": args.lookahead, "clearance_m": 0.3},
         "recipe": {"images_per_building": {n: int((tr_bld == b).sum()) for b, n in enumerate(names)},
-                   "labels_per_image": args.labels_per_image, "epochs": args.epochs, "optimizer": "Adam, cosine schedule",
+                   "labels_per_image": args.labels_per_image, "epochs": args.epochs, "augment": args.augment, "optimizer": "Adam, cosine schedule",
                    "lr": args.lr, "batch_images": args.batch, "image_hw": [args.height, args.width], "seed": args.seed},
         "train_errors": tr_err, "test_errors": te_err, "errors_by_building": by_building, "errors_by_room": by_room,
         "args": {k: ([str(x) for x in v] if isinstance(v, list) and v and isinstance(v[0], Path) else
