@@ -229,12 +229,13 @@ def train_round(args, record: dict, k: int, names: list[str]) -> None:
     net = load_network(start)  # warm start from the previous round's network
     t = time.perf_counter()
     train(net, tr_img, tr_rows, args.epochs, args.lr, args.batch, args.seed + k,
-          log=lambda s: print(f"round {k}: {s}", flush=True))
+          log=lambda s: print(f"round {k}: {s}", flush=True), augment=args.augment)
     seconds = time.perf_counter() - t
     te_img, te_rows, te_bld = base["te_img"], base["te_rows"], base["te_building"]
     tr_f, te_f = features(net, tr_img), features(net, te_img)
     rec = {"round": k, "warm_start": start.name, "images": int(len(tr_img)), "labels": int(len(tr_rows)),
-           "dagger_images_per_round": sizes, "epochs": args.epochs, "lr": args.lr, "batch_images": args.batch,
+           "dagger_images_per_round": sizes, "epochs": args.epochs, "augment": args.augment, "lr": args.lr,
+           "batch_images": args.batch,
            "training_s": round(seconds, 1),
            "train_errors": errors(net, tr_img, tr_rows, tr_f), "test_errors": errors(net, te_img, te_rows, te_f),
            "errors_by_building": {"train": errors_by_building(net, tr_img, tr_rows, tr_bld, names, tr_f),
@@ -303,6 +304,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=int, default=4, help="keep every n-th visited state")
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--augment", type=float, default=0.0, help="colour jitter while training (as train --augment)")
     ap.add_argument("--batch", type=int, default=48)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
