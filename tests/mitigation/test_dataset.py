@@ -32,6 +32,11 @@ def test_labels_and_values_are_the_tubes_at_the_exported_nodes(ideal_run, tmp_pa
         assert not band[idx]  # excluded: within one cell of the boundary
     # the state sensor's observation is the state itself
     assert np.allclose(rec.observations, rec.states)
+    # the states alone (what a leakage check reads), per split, are the records' own
+    for split in (None, 0, 1):
+        states, names = dataset.read_states(path, split)
+        np.testing.assert_array_equal(states, read(path, split).states)
+        assert names == rec.names
 
 
 def test_stratified_keeps_the_grids_proportion(ideal_run, tmp_path):

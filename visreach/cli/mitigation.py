@@ -144,8 +144,8 @@ def _leakage(data: Path, verify_spec, overrides, allow: bool, what: str) -> dict
 
     if not verify_spec:
         return {"checked": False, "why": "no --verify spec given"}
-    records = ds.read(data, split=0)
-    report = leakage.check(records.states, records.names, _load(verify_spec, overrides), what)
+    states, names = ds.read_states(data, split=0)
+    report = leakage.check(states, names, _load(verify_spec, overrides), what)
     leakage.refuse(report, allow)
     return report
 

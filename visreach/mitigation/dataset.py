@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
@@ -275,6 +276,26 @@ class Records:
 
 def read(path: Path, split: int | None = None) -> Records:
     """The records of a finished data set; `split` 0 (train) or 1 (held out) picks one part."""
+    with _finished(path, split) as (fh, sel, part):
+        return Records(
+            observations=fh["observations"][sel] if len(sel) else fh["observations"][:0],
+            states=fh["states"][...][sel], names=tuple(json.loads(fh["states"].attrs["names"])),
+            label=fh["label"][...][sel].astype(bool), value=fh["value"][...][sel],
+            variant=fh["variant"][...][sel], split=part[sel], spec_name=str(fh.attrs["spec_name"]),
+            fingerprint=str(fh.attrs["fingerprint"]), variants=tuple(json.loads(fh.attrs["variants"])),
+        )
+
+
+def read_states(path: Path, split: int | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The records' states and the states' names, without their observations (a leakage check needs no
+    images, and a data set's images are most of its bytes)."""
+    with _finished(path, split) as (fh, sel, _):
+        return fh["states"][...][sel], tuple(json.loads(fh["states"].attrs["names"]))
+
+
+@contextmanager
+def _finished(path: Path, split: int | None):
+    """A finished data set, open: (the file, the indices of the records of `split`, every record's split)."""
     import h5py
 
     path = Path(path)
@@ -289,15 +310,7 @@ def read(path: Path, split: int | None = None) -> Records:
                 raise UserError(f"{path}: unfinished ({int(fh.attrs.get('done', 0))} of {total} records); "
                                 "run the same `visreach dataset` command again to finish it")
             part = fh["split"][...]
-            keep = np.ones(total, bool) if split is None else part == split
-            sel = np.flatnonzero(keep)
-            return Records(
-                observations=fh["observations"][sel] if len(sel) else fh["observations"][:0],
-                states=fh["states"][...][sel], names=tuple(json.loads(fh["states"].attrs["names"])),
-                label=fh["label"][...][sel].astype(bool), value=fh["value"][...][sel],
-                variant=fh["variant"][...][sel], split=part[sel], spec_name=str(fh.attrs["spec_name"]),
-                fingerprint=str(fh.attrs["fingerprint"]), variants=tuple(json.loads(fh.attrs["variants"])),
-            )
+            yield fh, np.flatnonzero(part == split if split is not None else np.ones(total, bool)), part
     except OSError as exc:
         raise UserError(f"{path}: damaged data set ({exc})") from None
 

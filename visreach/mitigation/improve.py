@@ -304,16 +304,17 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
     # with --aggregate, the earlier rounds' data sets are trained on too: their train splits were checked in
     # their rounds against the same verification grids, and are checked again here, together
     earlier = tuple(folder.parent / f"round-{j}" / "data.h5" for j in range(1, k)) if options.aggregate else ()
-    train = dataset.concat([dataset.read(p, split=0) for p in (data,) + earlier])
-    leak = leakage.check(train.states, train.names, loaded,
-                         f"round {k}'s train split" + (f" and rounds 1-{k - 1}'s" if earlier else ""))
+    read = [dataset.read_states(p, split=0) for p in (data,) + earlier]
+    train_states, names = np.concatenate([r[0] for r in read]), read[0][1]
+    trained_on = f"round {k}'s train split" + (f" and rounds 1-{k - 1}'s" if earlier else "")
+    leak = leakage.check(train_states, names, loaded, trained_on)
     leakage.refuse(leak, False, option="improve")
     # 2-3. train, and the round's spec that names what was trained
     t = time.perf_counter()
     spec_data = round_spec.repoint(round_spec.raw(prev_loaded), prev_loaded.spec_dir, folder)
     record = {"round": k, "run": str(folder / "run"), "spec": str(folder / round_spec.FILE),
               "data": {**{k2: exported[k2] for k2 in ("records", "fails", "safe", "held_out")},
-                       "trained_on": len(train.label), "aggregated_rounds": list(range(1, k)) if earlier else []},
+                       "trained_on": len(train_states), "aggregated_rounds": list(range(1, k)) if earlier else []},
               "leakage": {"shared_poses": leak.get("shared_poses", 0), "checked": leak["checked"],
                           "said": leakage.describe(leak)}}
     changed = []
@@ -360,8 +361,7 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
                             f"round {k - 1}'s run {prev_run}: {', '.join(changed)}.")
     derived = load_spec(path)
     # the spec that will verify: no training state may sit on its poses (the data left them out)
-    leakage.refuse(leakage.check(train.states, train.names, derived, f"round {k}'s train split"), False,
-                   option="improve")
+    leakage.refuse(leakage.check(train_states, names, derived, trained_on), False, option="improve")
     # 4. re-verify on round 0's grid
     t = time.perf_counter()
     log(f"improve: round {k}: verifying {', '.join(plan.verified)} of {path}")
