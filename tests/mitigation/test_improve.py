@@ -216,3 +216,39 @@ def test_aggregate_trains_each_round_on_every_rounds_data_so_far(start, tmp_path
     assert net["earlier_data"] == [str(out / "round-1" / "data.h5")]
     assert net["failing_records"] + net["safe_records"] == n1 + n2
     assert r2["leakage"]["checked"] and r2["leakage"]["shared_poses"] == 0
+
+
+def test_regressions_put_the_last_rounds_new_failures_first(start, tmp_path):
+    """--regressions: round 2's failing records are, before any other, the nodes beside round 1's new
+    failures (failing in round 1, safe in round 0) that round 1 fails at and that no verification pose
+    holds; recomputed here from the results files and the grid."""
+    from visreach.mitigation.leakage import verification_poses
+
+    loaded, run_dir = start
+    out = tmp_path / "loop"
+    improve(loaded, run_dir, out, 2, Options(samples=100, epochs=3, exclude_band=0, regressions=True),
+            workers=1, log=quiet)
+    tube0, tube1 = tubes(run_dir / "results.h5")["nominal"], tubes(out / "round-1" / "run" / "results.h5")["nominal"]
+    new = tube1 & ~tube0
+    assert new.any(), "round 1 of this small loop must fail somewhere round 0 did not, or nothing is tested"
+    beside = new | near_boundary_by_hand(new) & ~new  # the new failures and every node next to one
+    grid = loaded.variants["nominal"].grid
+    nodes = np.stack(np.meshgrid(*[a.nodes for a in grid.axes], indexing="ij"), -1).reshape(-1, grid.ndim)
+    names = tuple(loaded.variants["nominal"].system.states)
+    allowed = np.ones(len(nodes), bool)
+    for poses in verification_poses(loaded, names):
+        allowed &= poses.node_index(nodes, names) < 0
+    candidates = set(np.flatnonzero(beside.reshape(-1) & tube1.reshape(-1) & allowed).tolist())
+    assert candidates
+    with h5py.File(out / "round-2" / "data.h5", "r") as fh:
+        states, label = fh["states"][...], fh["label"][...].astype(bool)
+        assert json.loads(fh.attrs["options"])["first"].startswith("round 1's failing nodes")
+    index = np.ravel_multi_index(tuple(np.abs(states[:, d][:, None] - grid.axes[d].nodes[None]).argmin(1)
+                                       for d in range(grid.ndim)), grid.shape)
+    failing = set(index[label].tolist())
+    if len(candidates) <= len(failing):
+        assert candidates <= failing
+    else:
+        assert failing <= candidates
+    with h5py.File(out / "round-1" / "data.h5", "r") as fh:  # round 1 has no earlier round: drawn as before
+        assert "first" not in json.loads(fh.attrs["options"])

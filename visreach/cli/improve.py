@@ -46,6 +46,9 @@ _EPS = click.FloatRange(min=0, max=1, min_open=True, max_open=True)
               help="Failing records only where the reference loop does not fail too (as `visreach dataset --focus`).")
 @click.option("--aggregate", "aggregate", is_flag=True,
               help="Retrain on every round's data set so far (DAgger), not the round's alone.")
+@click.option("--regressions", "regressions", is_flag=True,
+              help="Each round's failing records start with the last round's new failures (failing where round 0 "
+                   "did not) and the states beside them.")
 @click.option("--max-false-fire", type=click.FloatRange(0, 1), default=0.02, show_default=True,
               help="Monitor: its threshold is the lowest with at most this false-fire rate on held-out safe states.")
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True,
@@ -62,7 +65,7 @@ _EPS = click.FloatRange(min=0, max=1, min_open=True, max_open=True)
 @set_option
 @quiet_option
 def improve(spec, run, rounds, out, variant, mode, labels, samples, sampling, exclude_band, held_out, epochs, repeat,
-            original, safe_labels, focus, aggregate, max_false_fire, seed, workers, write_report, then_certify, epsilon, confidence,
+            original, safe_labels, focus, aggregate, regressions, max_false_fire, seed, workers, write_report, then_certify, epsilon, confidence,
             tube_samples, band_samples, overrides, quiet):
     """Round after round: a data set from the run's tube, retraining (and/or a monitor), the round's spec
     re-verified on the run's grid, and what changed against round 0 (OUT/improve.json)."""
@@ -80,7 +83,7 @@ def improve(spec, run, rounds, out, variant, mode, labels, samples, sampling, ex
     options = Options(variant=variant, mode=mode, labels=labels, samples=samples, sampling=sampling,
                       exclude_band=exclude_band, held_out=held_out, epochs=epochs, repeat=repeat,
                       original=str(Path(original).resolve()) if original else "", safe_labels=safe_labels,
-                      focus=focus, aggregate=aggregate, max_false_fire=max_false_fire,
+                      focus=focus, aggregate=aggregate, regressions=regressions, max_false_fire=max_false_fire,
                       seed=seed)
     certify = None
     if then_certify:

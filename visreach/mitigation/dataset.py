@@ -45,6 +45,9 @@ class Options:
     # a variant of the run (the ideal reference): no failing record where its tube fails too, so the
     # failures learnt from are the vision-induced ones, which a better estimate can fix ("" for all)
     focus: str = ""
+    # what `first` holds where export is given it ("" for none): those failing nodes are exported
+    # before any other failing node is drawn (improve --regressions: a round's new failures)
+    first: str = ""
 
 
 def fingerprint(variant: Variant) -> str:
@@ -86,14 +89,18 @@ def near_boundary(tube: np.ndarray, k: int, periodic: tuple[bool, ...]) -> np.nd
 
 
 def select(tube: np.ndarray, value: np.ndarray, periodic, options: Options, seed: int,
-           allowed: np.ndarray | None = None) -> np.ndarray:
+           allowed: np.ndarray | None = None, first: np.ndarray | None = None) -> np.ndarray:
     """Flat node indices to export: balanced (half fail, half safe) or stratified (as the grid holds them),
-    among the nodes `allowed` (default all)."""
+    among the nodes `allowed` (default all); the failing nodes in `first` are taken before any other
+    failing node is drawn."""
     rng = np.random.default_rng(seed)
     usable = ~near_boundary(tube, options.exclude_band, periodic)
     if allowed is not None:
         usable &= allowed.reshape(tube.shape)
     fails = np.flatnonzero(usable & tube)
+    if first is not None:  # a random order with `first`'s nodes ahead, so a cut keeps them
+        ahead = first.reshape(-1)[fails]
+        fails = np.concatenate([rng.permutation(fails[ahead]), rng.permutation(fails[~ahead])])
     safe = np.flatnonzero(usable & ~tube)
     n = options.samples
     if options.sampling == "balanced":
@@ -104,16 +111,18 @@ def select(tube: np.ndarray, value: np.ndarray, periodic, options: Options, seed
         pool = len(fails) + len(safe)
         n_fail = min(len(fails), int(round(n * len(fails) / max(pool, 1))))
         n_safe = min(len(safe), n - n_fail)
-    picked = np.concatenate([rng.choice(fails, n_fail, replace=False), rng.choice(safe, n_safe, replace=False)])
+    chosen = fails[:n_fail] if first is not None else rng.choice(fails, n_fail, replace=False)
+    picked = np.concatenate([chosen, rng.choice(safe, n_safe, replace=False)])
     return np.sort(picked)
 
 
 def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Callable[[str], None] = print,
-           reporter=None, avoid: LoadedSpec | None = None) -> dict:
+           reporter=None, avoid: LoadedSpec | None = None, first: dict | None = None) -> dict:
     """Render and write the data set; resumes a file made with the same options. `reporter`: a
     core.progress.Reporter (default: silent). `avoid`: a spec whose verification poses (its variants'
     sample-grid nodes, mitigation.leakage) no record may sit on, so that a monitor or network trained
-    on the file can be verified with that spec on images it never saw."""
+    on the file can be verified with that spec on images it never saw. `first`: variant -> a grid mask
+    whose failing nodes are exported before the others are drawn (`options.first` says what it holds)."""
     import h5py
 
     from ..core.progress import Reporter
@@ -154,12 +163,21 @@ def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Call
             allowed = ~both if allowed is None else allowed & ~both
             log(f"dataset: --focus {options.focus}: {int(both.sum())} of the {int(d.tube.sum())} failing nodes of "
                 f"variant {name!r} fail with {options.focus} too, left out")
-        idx = select(d.tube, d.value, d.grid.periodic, options, options.seed + i, allowed)
+        ahead = None if first is None else first.get(name)
+        if ahead is not None and ahead.shape != d.tube.shape:
+            raise UserError(f"dataset: the nodes to take first ({options.first}) lie on another grid than "
+                            f"variant {name!r}'s ({ahead.shape} vs {d.tube.shape})")
+        if (ahead is None) != (not options.first):
+            raise ValueError("dataset: `first` is given exactly when options.first says what it holds")
+        idx = select(d.tube, d.value, d.grid.periodic, options, options.seed + i, allowed, ahead)
         plan.append((i, name, v, d, idx))
     total = sum(len(p[4]) for p in plan)
     if total == 0:
         raise UserError(f"{run}: no state to export (every state is within {options.exclude_band} cells of the boundary?)")
-    meta = {"options": json.dumps(asdict(options)), "spec_name": loaded.name,
+    chosen = asdict(options)
+    if not options.first:  # added later: a file begun before it was an option resumes as it was
+        del chosen["first"]
+    meta = {"options": json.dumps(chosen), "spec_name": loaded.name,
             "fingerprint": fingerprint(loaded.variants[options.variants[0]]),
             "run": run_digest(datas, options.variants)}
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -55,6 +55,7 @@ class Options:
     safe_labels: str = "truth"  # retrain: the safe records' labels, their true states or the original's estimates
     focus: bool = False  # failing records only where the reference's tube does not fail (the vision-induced)
     aggregate: bool = False  # retrain on every round's data so far (DAgger), not the round's alone
+    regressions: bool = False  # a round's failing records start with the last round's new failures and their neighbours
     max_false_fire: float = 0.02  # monitor: the threshold is the held-out sweep's recommendation for this
     seed: int = 0
 
@@ -145,8 +146,11 @@ def identity(loaded: LoadedSpec, datas: dict, plan: Plan, options: Options) -> d
     from .dataset import run_digest
 
     in_run = [n for n in plan.verified if n in datas]
+    chosen = asdict(options)
+    if not options.regressions:  # added later: a loop made before it was an option resumes as it was
+        del chosen["regressions"]
     return {"format": FORMAT, "spec": {n: variant_identity(loaded.variants[n]) for n in plan.verified},
-            "overrides": list(loaded.overrides), "options": asdict(options), "run": run_digest(datas, in_run)}
+            "overrides": list(loaded.overrides), "options": chosen, "run": run_digest(datas, in_run)}
 
 
 def digest(material: dict) -> str:
@@ -295,11 +299,16 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
     t = time.perf_counter()
     data = folder / "data.h5"
     log(f"improve: round {k}: data set from {prev_run} ({options.samples} records of variant {plan.labels})")
+    first, what = None, ""
+    if options.regressions and k > 1:
+        first = {plan.labels: regressions(datas[plan.labels], from_h5(prev_run, prev_loaded)[plan.labels])}
+        what = f"round {k - 1}'s failing nodes that round 0 kept safe, and their neighbours"
+        log(f"improve: round {k}: {int(first[plan.labels].sum())} nodes are {what}; their failing ones come first")
     exported = dataset.export(prev_loaded, prev_run, data, dataset.Options(
         variants=(plan.labels,), samples=options.samples, sampling=options.sampling,
         exclude_band=options.exclude_band, held_out=options.held_out, seed=options.seed + k,
-        avoid=f"{loaded.name} (its sample grids)", focus=plan.reference if options.focus else ""),
-        log=log, reporter=reporter, avoid=loaded)
+        avoid=f"{loaded.name} (its sample grids)", focus=plan.reference if options.focus else "", first=what),
+        log=log, reporter=reporter, avoid=loaded, first=first)
     times["dataset_s"] = round(time.perf_counter() - t, 1)
     # with --aggregate, the earlier rounds' data sets are trained on too: their train splits were checked in
     # their rounds against the same verification grids, and are checked again here, together
@@ -387,6 +396,19 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
     record["identity_digest"] = key
     atomic_write(folder / ROUND, json.dumps(record, indent=2) + "\n")  # last: the round is done
     return record
+
+
+def regressions(zero, prev) -> np.ndarray:
+    """Where the previous round fails and round 0 did not, grown by one cell (max-norm, theta wrapping):
+    the new failures and the states beside them. Their own nodes may be verification poses, which a data
+    set leaves out; their neighbours that are not let the network see what it got wrong there."""
+    from scipy.ndimage import maximum_filter
+
+    if prev.tube.shape != zero.tube.shape:
+        raise UserError(f"--regressions: the previous round was solved on another grid than round 0 "
+                        f"({prev.tube.shape} vs {zero.tube.shape})")
+    mode = ["wrap" if p else "nearest" for p in zero.grid.periodic]
+    return maximum_filter((prev.tube & ~zero.tube).astype(np.uint8), size=3, mode=mode).astype(bool)
 
 
 def _certify(derived: LoadedSpec, run: Path, variant: str, certify, workers, log) -> dict:
