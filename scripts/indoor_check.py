@@ -363,6 +363,12 @@ def building(args):
         out[label] = {"reached": float((~r.failed).mean()), "crashed": float(crashed.mean()), "n": int(args.n)}
         row.append(f"{label} reached {(~r.failed).mean():.1%}, crashed {crashed.mean():.1%} "
                    f"({time.perf_counter() - t:.0f} s)")
+        # by the room the start lies in: which parts of the building the loop gets out of
+        room = layout.room_of(start[:, :2])
+        names = [layout.spec.rooms[i].name if i >= 0 else "none" for i in room]
+        by_room = {n: (int((~r.failed)[np.array(names) == n].sum()), names.count(n)) for n in dict.fromkeys(names)}
+        out[label]["by_room"] = {n: {"reached": a, "starts": b} for n, (a, b) in by_room.items()}
+        row.append(f"{label} by start room: " + ", ".join(f"{n} {a} of {b}" for n, (a, b) in by_room.items()))
         if label == "camera":
             hit = layout.nearest_part(r.states[-1][crashed][:, :2])
             from collections import Counter

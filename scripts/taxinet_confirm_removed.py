@@ -5,7 +5,11 @@ cell from both tubes' boundaries, rolled out with the real camera and networks a
 the unmonitored one leaves it.
 
     python scripts/taxinet_confirm_removed.py SPEC RUN_DIR [--variant nominal] [--also slow,ideal]
-        [--n 20] [--seconds 40] [--cells removed|newly [--with-band]] [--set KEY=VALUE ...]
+        [--n 20] [--seconds 40] [--cells removed|newly [--with-band]|kept] [--set KEY=VALUE ...]
+
+`--cells kept` rolls out from the cells the original's tube calls safe within one cell of its boundary,
+where every new failure of retraining has lain: a retrained network that fails there where the original
+does not has made a new failure that the variant's tube may have missed.
 
 A retrained network is verified in another run (`visreach improve`'s round-K/run, with its own spec):
 there give that spec and run, `--variant unmonitored`, and the round-0 spec and run as
@@ -34,9 +38,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
-    ap.add_argument("--cells", choices=("removed", "newly"), default="removed",
-                    help="roll out from removed vision-induced cells, or from newly failing ones (more than one cell "
-                         "from the original tube's boundary)")
+    ap.add_argument("--cells", choices=("removed", "newly", "kept"), default="removed",
+                    help="roll out from removed vision-induced cells, from newly failing ones (more than one cell "
+                         "from the original tube's boundary), or from the original's safe cells at its boundary")
     ap.add_argument("--with-band", action="store_true",
                     help="--cells newly: every newly failing cell, those within one cell of the boundary too")
     ap.add_argument("--base-spec", help="the spec of the run with the original network (default: SPEC)")
@@ -61,11 +65,13 @@ def main() -> None:
         removed = tube & ~base.tube
         if not args.with_band:
             removed &= ~near_boundary(base.tube, 1, grid.periodic)
+    if args.cells == "kept":  # safe for the original, within one cell of its tube: where regressions appear
+        removed = ~base.tube & near_boundary(base.tube, 1, grid.periodic)
     at5 = np.zeros_like(removed)
     at5[..., -1] = True  # the last speed node: 5 m/s
     pool = np.flatnonzero(removed & at5)
     n = min(args.n, len(pool))
-    print(f"{len(pool)} {args.cells} interior cells at 5 m/s; rolling out {n} for {args.seconds:g} s")
+    print(f"{len(pool)} {args.cells} cells at 5 m/s; rolling out {n} for {args.seconds:g} s")
     pick = np.sort(np.random.default_rng(args.seed).choice(pool, n, replace=False))
     idx = np.unravel_index(pick, grid.shape)
     x0 = np.stack([grid.axes[k].nodes[idx[k]] for k in range(grid.ndim)], axis=1)
@@ -86,9 +92,10 @@ def main() -> None:
         outcome[name] = ro
         print(f"{name}: {int(ro.failed.sum())} of {n} fail within {args.seconds:g} s", flush=True)
     original = loops[1][0]
-    if args.cells == "newly":
+    if args.cells in ("newly", "kept"):
         ok = outcome[args.variant].failed & ~outcome[original].failed
-        print(f"confirmed newly failing: {int(ok.sum())} of {n} ({args.variant} fails, {original} safe)")
+        print(f"{'confirmed newly failing' if args.cells == 'newly' else 'new failures'}: {int(ok.sum())} of {n} "
+              f"({args.variant} fails, {original} safe)")
     else:
         ok = ~outcome[args.variant].failed & outcome[original].failed
         print(f"confirmed removed: {int(ok.sum())} of {n} ({args.variant} safe, {original} fails)")

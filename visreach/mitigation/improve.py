@@ -476,12 +476,15 @@ def figure(records: list[dict], path: Path) -> None:
     a.legend()
     b.bar([x - 0.2 for x in k[1:]], [r["fixed"] for r in records[1:]], 0.4, label="fixed vs round 0")
     b.bar([x + 0.2 for x in k[1:]], [r["newly_failing"] for r in records[1:]], 0.4, label="newly failing")
+    top = max([r["fixed"] for r in records[1:]] + [r["newly_failing"] for r in records[1:]] + [1])
+    for r in records[1:]:  # the counts that matter most are the ones too small to see as bars
+        b.annotate(f"{r['newly_failing']:,}", (r["round"] + 0.2, r["newly_failing"] + 0.02 * top), ha="center",
+                   va="bottom", fontsize=8, color="C1")
     b.set_xlabel("round")
     b.set_ylabel("cells")
     b.set_xticks(k[1:] or [1])
-    top = max([r["fixed"] for r in records[1:]] + [r["newly_failing"] for r in records[1:]] + [1])
-    b.set_ylim(0, 1.3 * top)  # room for the legend above the bars
-    b.legend(loc="upper right")
+    b.set_ylim(0, 1.12 * top)  # room for the counts above the bars
+    b.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False, fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
