@@ -252,3 +252,22 @@ def test_regressions_put_the_last_rounds_new_failures_first(start, tmp_path):
         assert failing <= candidates
     with h5py.File(out / "round-1" / "data.h5", "r") as fh:  # round 1 has no earlier round: drawn as before
         assert "first" not in json.loads(fh.attrs["options"])
+
+
+def test_until_clean_stops_at_the_first_round_with_no_new_failure(start, tmp_path, capsys):
+    """--until-clean: this loop's round 1 has no newly failing cell (counted here from the results files),
+    so of --rounds 3 only round 1 runs; without it round 2 runs too, and the finished round 1 is kept."""
+    _, run_dir = start
+    out = tmp_path / "loop"
+    args = ["improve", SPECS / "taxinet.yaml", "--run", run_dir, "--out", out, "--samples", "100", "--epochs", "1",
+            "--exclude-band", "0", "--workers", "1"]
+    code, printed = run(capsys, *args, "--rounds", "3", "--until-clean")
+    assert code == 0, printed.err
+    t0, t1 = tubes(run_dir / "results.h5")["nominal"], tubes(out / "round-1" / "run" / "results.h5")["nominal"]
+    assert not (t1 & ~t0).any()
+    assert "round 1 has no newly failing cell: stopping" in printed.out + printed.err
+    assert [r["round"] for r in json.loads((out / "improve.json").read_text())["rounds"]] == [0, 1]
+    assert not (out / "round-2").exists()
+    code, printed = run(capsys, *args, "--rounds", "2", "--quiet")  # the same loop: its identity is unchanged
+    assert code == 0, printed.err
+    assert [r["round"] for r in json.loads((out / "improve.json").read_text())["rounds"]] == [0, 1, 2]

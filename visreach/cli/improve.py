@@ -49,6 +49,8 @@ _EPS = click.FloatRange(min=0, max=1, min_open=True, max_open=True)
 @click.option("--regressions", "regressions", is_flag=True,
               help="Each round's failing records start with the last round's new failures (failing where round 0 "
                    "did not) and the states beside them.")
+@click.option("--until-clean", "until_clean", is_flag=True,
+              help="Stop after the first round with no newly failing cell.")
 @click.option("--max-false-fire", type=click.FloatRange(0, 1), default=0.02, show_default=True,
               help="Monitor: its threshold is the lowest with at most this false-fire rate on held-out safe states.")
 @click.option("--seed", type=click.IntRange(0), default=0, show_default=True,
@@ -65,7 +67,7 @@ _EPS = click.FloatRange(min=0, max=1, min_open=True, max_open=True)
 @set_option
 @quiet_option
 def improve(spec, run, rounds, out, variant, mode, labels, samples, sampling, exclude_band, held_out, epochs, repeat,
-            original, safe_labels, focus, aggregate, regressions, max_false_fire, seed, workers, write_report, then_certify, epsilon, confidence,
+            original, safe_labels, focus, aggregate, regressions, until_clean, max_false_fire, seed, workers, write_report, then_certify, epsilon, confidence,
             tube_samples, band_samples, overrides, quiet):
     """Round after round: a data set from the run's tube, retraining (and/or a monitor), the round's spec
     re-verified on the run's grid, and what changed against round 0 (OUT/improve.json)."""
@@ -97,7 +99,7 @@ def improve(spec, run, rounds, out, variant, mode, labels, samples, sampling, ex
         try:
             summary = run_improve(loaded, run_dir, out_dir, rounds, options, certify=certify, workers=workers,
                                   verify=partial(api.verify, report=write_report), log=logger(quiet),
-                                  reporter=reporter(quiet), checked=checked)
+                                  reporter=reporter(quiet), checked=checked, until_clean=until_clean)
         except KeyboardInterrupt as exc:
             click.echo(f"\ninterrupted: finished rounds are kept in {out_dir} (and a round's finished steps); "
                        "run the same command again to resume", err=True)

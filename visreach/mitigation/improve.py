@@ -207,12 +207,15 @@ def check(loaded: LoadedSpec, run: Path, rounds: int, options: Options) -> tuple
 
 def improve(loaded: LoadedSpec, run: Path, out: Path, rounds: int, options: Options, certify=None,
             workers: int | None = None, verify: Callable | None = None, log: Callable[[str], None] = print,
-            reporter=None, checked: tuple[dict, Plan] | None = None) -> dict:
+            reporter=None, checked: tuple[dict, Plan] | None = None, until_clean: bool = False) -> dict:
     """Run rounds 1..`rounds` (those finished are kept), write `out`/improve.json and the figure; return the
     summary. `certify`: an analysis.certify.Options to certify each round's tube with, or None.
     `verify(spec, out, workers=, variants=, log=, reporter=)` re-verifies a round (default: results
     only, core.engine.verify; the CLI passes one that writes the report too). `checked`: what
-    `check` returned for these arguments, so that round 0's run is not read and checked twice."""
+    `check` returned for these arguments, so that round 0's run is not read and checked twice.
+    `until_clean`: stop after the first round with no newly failing cell (a later round, trained from a
+    tube with nothing newly broken to learn from, can break some again); it changes no round, so it is
+    not part of the loop's identity."""
     from ..core.run_identity import check_run_folder
 
     run, out = Path(run), Path(out)
@@ -255,6 +258,9 @@ def improve(loaded: LoadedSpec, run: Path, out: Path, rounds: int, options: Opti
         records.append(finished)
         _write_summary(out, summary)
         prev_loaded, prev_run = derived, folder / "run"
+        if until_clean and finished.get("newly_failing") == 0 and k < rounds:
+            log(f"improve: round {k} has no newly failing cell: stopping (--until-clean) before round {k + 1}")
+            break
     figure(records, out / FIGURE)
     return summary
 
