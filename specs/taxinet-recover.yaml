@@ -11,7 +11,8 @@ description: >
   so the fallback has no memory of a last trusted estimate. The speed v is a state as in
   specs/taxinet-brake.yaml. Variants: brake (that spec's fallback, brake at 3 m/s^2), slow (down to
   1 m/s, the same steering: only delays failures), unmonitored (the network alone), night and
-  night-unmonitored (the same at time_of_day 21, with a night classifier) and ideal. Each classifier is
+  night-unmonitored (the same at time_of_day 21, with a night classifier), improved and night-improved
+  (the network retrained until no cell newly fails) and ideal. Each classifier is
   trained on records from a grid offset from this spec's, none of them on a pose of its sample grids
   (`dataset --avoid`, `train-monitor --verify`), and armed only while the aircraft moves.
 
@@ -118,6 +119,18 @@ variants:
     policy:
       type: tiny-taxinet
       config: {weights: models/tiny_taxinet.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
+  # the network retrained by `visreach improve --focus --exclude-band 0 --regressions` from this spec's
+  # runs (docs/mitigation.md): the first round with no newly failing cell, morning round 3, night round 2;
+  # trained on records that share no pose with this spec's sample grids
+  improved:
+    policy:
+      type: tiny-taxinet
+      config: {weights: models/tiny_taxinet_improved.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
+  night-improved:
+    sensor: {config: {time_of_day: 21.0}}
+    policy:
+      type: tiny-taxinet
+      config: {weights: models/tiny_taxinet_improved_night.pt, law: {phi: "-0.74 * cte - 0.44 * he", a: "2 * (5 - v)"}}
   ideal:
     sensor: {type: state, depends_on: [px, py, theta, v]}
     policy: {type: state-feedback, config: {law: {phi: "-0.74 * px - 0.44 * theta", a: "2 * (5 - v)"}}}
