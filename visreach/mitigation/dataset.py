@@ -75,17 +75,22 @@ def run_digest(datas: dict, variants) -> str:
     return h.hexdigest()[:16]
 
 
+def grow(mask: np.ndarray, k: int, periodic: tuple[bool, ...]) -> np.ndarray:
+    """True where a node lies within k cells (max-norm) of a True node; periodic axes wrap."""
+    if k <= 0:
+        return np.asarray(mask, bool).copy()
+    from scipy.ndimage import maximum_filter
+
+    mode = ["wrap" if p else "nearest" for p in periodic]
+    return maximum_filter(np.asarray(mask, np.uint8), size=2 * k + 1, mode=mode).astype(bool)
+
+
 def near_boundary(tube: np.ndarray, k: int, periodic: tuple[bool, ...]) -> np.ndarray:
     """True where a node lies within k cells (max-norm) of a node with the other verdict."""
     if k <= 0:
         return np.zeros(tube.shape, bool)
-    from scipy.ndimage import maximum_filter, minimum_filter
-
-    mode = ["wrap" if p else "nearest" for p in periodic]
-    size = 2 * k + 1
-    grown = maximum_filter(tube.astype(np.uint8), size=size, mode=mode)
-    shrunk = minimum_filter(tube.astype(np.uint8), size=size, mode=mode)
-    return grown != shrunk
+    tube = np.asarray(tube, bool)
+    return grow(tube, k, periodic) & grow(~tube, k, periodic)
 
 
 def select(tube: np.ndarray, value: np.ndarray, periodic, options: Options, seed: int,

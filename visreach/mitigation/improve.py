@@ -408,13 +408,12 @@ def regressions(zero, prev) -> np.ndarray:
     """Where the previous round fails and round 0 did not, grown by one cell (max-norm, theta wrapping):
     the new failures and the states beside them. Their own nodes may be verification poses, which a data
     set leaves out; their neighbours that are not let the network see what it got wrong there."""
-    from scipy.ndimage import maximum_filter
+    from .dataset import grow
 
     if prev.tube.shape != zero.tube.shape:
         raise UserError(f"--regressions: the previous round was solved on another grid than round 0 "
                         f"({prev.tube.shape} vs {zero.tube.shape})")
-    mode = ["wrap" if p else "nearest" for p in zero.grid.periodic]
-    return maximum_filter((prev.tube & ~zero.tube).astype(np.uint8), size=3, mode=mode).astype(bool)
+    return grow(prev.tube & ~zero.tube, 1, zero.grid.periodic)
 
 
 def _certify(derived: LoadedSpec, run: Path, variant: str, certify, workers, log) -> dict:
