@@ -59,17 +59,16 @@ def main() -> None:
     base, d = base_datas[um], datas[args.variant]
     grid = base.grid
     tube = on_grid(d, grid)
-    removed = base.tube & ~on_grid(base_datas["ideal"], grid) & ~tube
-    removed &= ~near_boundary(base.tube, 1, grid.periodic) & ~near_boundary(tube, 1, grid.periodic)
-    if args.cells == "newly":  # the other way: cells the variant fails from and the original did not
-        removed = tube & ~base.tube
-        if not args.with_band:
-            removed &= ~near_boundary(base.tube, 1, grid.periodic)
-    if args.cells == "kept":  # safe for the original, within one cell of its tube: where regressions appear
-        removed = ~base.tube & near_boundary(base.tube, 1, grid.periodic)
-    at5 = np.zeros_like(removed)
+    band0 = near_boundary(base.tube, 1, grid.periodic)
+    if args.cells == "removed":
+        cells = base.tube & ~on_grid(base_datas["ideal"], grid) & ~tube & ~band0 & ~near_boundary(tube, 1, grid.periodic)
+    elif args.cells == "newly":  # the other way: cells the variant fails from and the original did not
+        cells = tube & ~base.tube & (np.ones_like(band0) if args.with_band else ~band0)
+    else:  # kept: safe for the original, within one cell of its tube, where regressions appear
+        cells = ~base.tube & band0
+    at5 = np.zeros_like(cells)
     at5[..., -1] = True  # the last speed node: 5 m/s
-    pool = np.flatnonzero(removed & at5)
+    pool = np.flatnonzero(cells & at5)
     n = min(args.n, len(pool))
     print(f"{len(pool)} {args.cells} cells at 5 m/s; rolling out {n} for {args.seconds:g} s")
     pick = np.sort(np.random.default_rng(args.seed).choice(pool, n, replace=False))
