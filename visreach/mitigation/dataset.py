@@ -122,12 +122,13 @@ def select(tube: np.ndarray, value: np.ndarray, periodic, options: Options, seed
 
 
 def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Callable[[str], None] = print,
-           reporter=None, avoid: LoadedSpec | None = None, first: dict | None = None) -> dict:
+           reporter=None, avoid: LoadedSpec | None = None, first: Callable | None = None) -> dict:
     """Render and write the data set; resumes a file made with the same options. `reporter`: a
     core.progress.Reporter (default: silent). `avoid`: a spec whose verification poses (its variants'
     sample-grid nodes, mitigation.leakage) no record may sit on, so that a monitor or network trained
-    on the file can be verified with that spec on images it never saw. `first`: variant -> a grid mask
-    whose failing nodes are exported before the others are drawn (`options.first` says what it holds)."""
+    on the file can be verified with that spec on images it never saw. `first(name, data)`: for a variant
+    and its data in the run, a grid mask whose failing nodes are exported before the others are drawn
+    (`options.first` says what it holds)."""
     import h5py
 
     from ..core.progress import Reporter
@@ -168,7 +169,7 @@ def export(loaded: LoadedSpec, run: Path, out: Path, options: Options, log: Call
             allowed = ~both if allowed is None else allowed & ~both
             log(f"dataset: --focus {options.focus}: {int(both.sum())} of the {int(d.tube.sum())} failing nodes of "
                 f"variant {name!r} fail with {options.focus} too, left out")
-        ahead = None if first is None else first.get(name)
+        ahead = None if first is None else first(name, d)
         if ahead is not None and ahead.shape != d.tube.shape:
             raise UserError(f"dataset: the nodes to take first ({options.first}) lie on another grid than "
                             f"variant {name!r}'s ({ahead.shape} vs {d.tube.shape})")

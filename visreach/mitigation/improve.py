@@ -307,9 +307,12 @@ def _round(k, loaded, prev_loaded, prev_run, folder, datas, plan, options, certi
     log(f"improve: round {k}: data set from {prev_run} ({options.samples} records of variant {plan.labels})")
     first, what = None, ""
     if options.regressions and k > 1:
-        first = {plan.labels: regressions(datas[plan.labels], from_h5(prev_run, prev_loaded)[plan.labels])}
         what = f"round {k - 1}'s failing nodes that round 0 kept safe, and their neighbours"
-        log(f"improve: round {k}: {int(first[plan.labels].sum())} nodes are {what}; their failing ones come first")
+
+        def first(name, prev):  # on the previous round's data, as the export reads it
+            mask = regressions(datas[name], prev)
+            log(f"improve: round {k}: {int(mask.sum())} nodes are {what}; their failing ones come first")
+            return mask
     exported = dataset.export(prev_loaded, prev_run, data, dataset.Options(
         variants=(plan.labels,), samples=options.samples, sampling=options.sampling,
         exclude_band=options.exclude_band, held_out=options.held_out, seed=options.seed + k,
