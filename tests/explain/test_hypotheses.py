@@ -248,3 +248,11 @@ def test_a_spec_change_answers_a_state_feedback_hypothesis(tmp_path):
                               "system.states.theta.points=21"])
     (j,) = run_hypotheses(loaded, from_h5(tmp_path / "run", loaded), tmp_path / "run", log=lambda m: None)
     assert j["verdict"] == "partly" and "so do 5 of 5 (100%) with the control" in j["says"], j["says"]
+
+
+def test_a_part_name_split_by_a_yaml_flow_list_is_said_to_be():
+    from visreach.analysis.hypotheses import _no_part
+    names = ["high table leg at (7.4, 1.8)", "pole at (4.5, 3.5)"]
+    split = _no_part("high table leg at (7.4", names)
+    assert "'high table leg at (7.4, 1.8)'" in split and "must be quoted" in split
+    assert "must be quoted" not in _no_part("the moon", names)

@@ -165,7 +165,10 @@ def _no_part(name: str, names) -> str:
     near = difflib.get_close_matches(name, list(names), n=3, cutoff=0.5)
     hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
     shown = ", ".join(list(names)[:40]) + (f", ... ({len(names)} in all)" if len(names) > 40 else "")
-    return f"no scene part named {name!r} ({hint}parts: {shown})"
+    # `remove: [leg at (7.4, 1.8)]` is two YAML items, 'leg at (7.4' and '1.8)': say so, not just "no part"
+    split = (" YAML splits a flow list [a, b] at every comma, so a name holding one must be quoted or the list"
+             " written one item a line." if name.count("(") != name.count(")") else "")
+    return f"no scene part named {name!r} ({hint}parts: {shown}){split}"
 
 
 class _Chain:
