@@ -256,3 +256,19 @@ def test_a_part_name_split_by_a_yaml_flow_list_is_said_to_be():
     split = _no_part("high table leg at (7.4", names)
     assert "'high table leg at (7.4, 1.8)'" in split and "must be quoted" in split
     assert "must be quoted" not in _no_part("the moon", names)
+
+
+def test_a_partly_verdict_says_where_the_best_counterfactuals_rollouts_still_end():
+    from types import SimpleNamespace
+
+    from visreach.analysis.hypotheses import _verdict
+    h = SimpleNamespace(starts=[], saves=0.7)
+    grid = {"nodes": 10, "vision_induced": 4}
+    rolls = {"sampled": 4, "vision_induced": 4, "from": "its vision-induced grid nodes"}
+    sites = [{"hit": "glass sill at (9.0, 6.0)", "rollouts": 4}]
+    drawn = {"name": "the pane drawn", "control": False, "error": None, "saved": 1, "rolled": 4, "share": 0.25,
+             "still_failing": [{"hit": "wall at (10.8, 4.0)", "rollouts": 2}, {"hit": "no goal within the horizon",
+                                                                                 "rollouts": 1}]}
+    verdict, says = _verdict(h, grid, rolls, sites, [drawn])
+    assert verdict == "partly"
+    assert "1 of 4 (25%) succeed, the others ending at wall at (10.8, 4.0) (2); no goal within the horizon (1)" in says

@@ -365,8 +365,11 @@ def _verdict(h, grid_part, rolls, sites, cfs) -> tuple[str, str]:
     if controls:
         rest += "; controls: " + "; ".join(f"{r['name']}: {r['saved']} of {r['rolled']}" for r in controls)
     if best["share"] < h.saves:
+        # a change that moves the crash elsewhere is not one that changes nothing: say where they now end
+        still = "; ".join(f"{s['hit']} ({s['rollouts']})" for s in best["still_failing"][:3])
         return "partly", (f"{told}; but no counterfactual saves {h.saves:.0%} of them: with the best, {best['name']}, "
-                          f"{_pct(best['saved'], c)} succeed{rest}")
+                          f"{_pct(best['saved'], c)} succeed" + (f", the others ending at {still}" if still else "")
+                          + rest)
     fooled = [r for r in controls if r["share"] >= h.saves]
     if fooled:
         return "partly", (f"{told}; with {best['name']}, {_pct(best['saved'], c)} succeed, but so do "
