@@ -29,7 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-SPEC = Path(__file__).resolve().parents[1] / "specs" / "waypoint-nav.yaml"
+SPEC = Path(__file__).resolve().parents[1] / "specs" / "waypoint-nav.yaml"  # --spec picks another
+
+
+def spec_layout(loaded):
+    """The layout the spec's obstacle set is built from, and its goal (the policy's)."""
+    from visreach.worlds.layout import load_layout
+
+    cfg = loaded.base.spec.obstacles.config
+    return load_layout(SPEC.parent / cfg["layout"]), tuple(loaded.base.spec.policy.config["goal"])
 BOUNDS = {"a": (-1.0, 1.0), "alpha": (-2.0, 2.0)}  # the planner's acceleration clip (spec limits)
 
 
@@ -408,7 +416,7 @@ def crashes(args):
 
     from visreach.worlds.layout import load_layout
 
-    layout = load_layout(SPEC.parent / "layouts" / "office.yaml")
+    layout, _ = spec_layout(loaded)
     if args.reuse:  # the rollouts of an earlier `crashes --out` from the same nodes
         saved = np.load(args.reuse)
         if saved["starts"].shape != x0.shape or not np.allclose(saved["starts"], x0):
@@ -505,10 +513,10 @@ def summary(args):
               f"{d.tube[..., iv, io][free[..., iv, io]].mean():.2%} of those at v = 0.3, omega = 0")
     vision = cam.tube & ~ideal.tube & free
     print(f"vision-induced (camera fails, expert succeeds): {vision.sum():,} states, {vision[free].mean():.2%} of the free states")
+    from visreach.core.loader import load_spec
     from visreach.plugins.policies.waypoint_nav.expert import Expert
-    from visreach.worlds.layout import load_layout
 
-    expert = Expert(load_layout(SPEC.parent / "layouts" / "office.yaml"), (11.0, 9.5))
+    expert = Expert(*spec_layout(load_spec(SPEC, args.set)))
     X, Y = np.meshgrid(grid.coordinates[0], grid.coordinates[1], indexing="ij")
     reach_xy = np.isfinite(expert.cost(np.column_stack([X.ravel(), Y.ravel()]))).reshape(X.shape)
     connected = np.broadcast_to(reach_xy[(...,) + (None,) * (grid.ndim - 2)], grid.shape)
@@ -526,6 +534,7 @@ def summary(args):
 
 
 def main():
+    global SPEC
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
     for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary", "rooms", "crashes", "resolve",
@@ -533,6 +542,7 @@ def main():
         p = sub.add_parser(name)
         p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
         p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--spec", type=Path, default=SPEC, help="the spec (default specs/waypoint-nav.yaml)")
         if name == "reach":
             p.add_argument("--n", type=int, default=1000)
         if name == "rooms":
@@ -580,6 +590,7 @@ def main():
             p.add_argument("--only", action="append", choices=sorted(HYPOTHESES), help="run only these")
             p.add_argument("--run", help="a verify run of the spec: also say what its tubes say at each start")
     args = ap.parse_args()
+    SPEC = args.spec.resolve()
     {"reach": reach, "doomed": doomed, "tube": tube, "field": field, "hypotheses": hypotheses,
      "summary": summary, "rooms": rooms, "crashes": crashes, "resolve": resolve,
      "compare": compare, "building": building}[args.what](args)

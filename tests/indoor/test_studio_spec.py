@@ -1,0 +1,63 @@
+"""The held-out building's spec (specs/waypoint-nav-studio.yaml) on a coarse grid, with the real renderer, the
+shipped buildings network and the expert reference: its thin-obstacle hypothesis, a set of states round the
+bar table whose legs are the obstacle, is answered in the report from the run's tubes and real rollouts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from visreach.analysis.data import from_h5
+from visreach.api import verify
+from visreach.core.loader import load_spec
+from visreach.worlds.layout import load_layout
+
+from indoor_helpers import SPECS
+
+COARSE = ["system.states.x.points=26", "system.states.y.points=23", "system.states.v.points=6",
+          "system.states.omega.points=6", "analysis.solver.config.cells=80", "report.agreement.states=0",
+          "report.explain={}", "report.slices=[]"]
+
+
+@pytest.mark.slow
+def test_the_studio_thin_obstacle_hypothesis_is_answered_from_a_real_run(tmp_path):
+    path = SPECS / "waypoint-nav-studio.yaml"
+    entry = [h for h in load_spec(path).base.spec.report.hypotheses if h.name == "thin-obstacles"]
+    assert entry, "the studio spec has no thin-obstacles hypothesis"
+    box = entry[0].box
+    # only this entry, at fewer samples: the others are the same machinery
+    keep = json.dumps([dict(entry[0].model_dump(exclude_none=True), samples=6)])
+    loaded = load_spec(path, COARSE + [f"report.hypotheses={keep}"])
+    out = tmp_path / "run"
+    verify(loaded, out, workers=1, log=lambda m: None)
+    answer = json.loads((out / "hypotheses" / "thin-obstacles.json").read_text())
+    datas = from_h5(out, loaded)
+    grid = datas["nominal"].grid
+    inside = np.ones(grid.shape, bool)
+    for d, a in enumerate(grid.axes):
+        lo, hi = box.get(a.name, (a.nodes.min(), a.nodes.max()))
+        shape = [1] * grid.ndim
+        shape[d] = a.points
+        inside &= ((a.nodes >= lo) & (a.nodes <= hi)).reshape(shape)
+    vision = datas["nominal"].tube & ~datas["ideal"].tube
+    assert answer["grid"]["nodes"] == int(inside.sum())
+    assert answer["grid"]["vision_induced"] == int((vision & inside).sum()) > 0
+    for s in answer["states"]:
+        assert vision[grid.nearest_index(s["start"])], s["start"]
+    induced = answer["rollouts"]["vision_induced"]
+    assert induced == sum(s["vision_induced"] for s in answer["states"]) > 0
+    # what the camera loop hit is a named part of the studio's obstacle set; the legs among them
+    names = {f"{r.kind} at ({r.cx:.1f}, {r.cy:.1f})" for r in load_layout(SPECS / "layouts" / "studio.yaml").footprints}
+    sites = {c["hit"] for c in answer["crash_sites"]}
+    assert sites and sites <= names | {"outside the layout", "the failure set"}, sites
+    assert any(h.startswith("high table leg") for h in sites), sites
+    painted, hidden = answer["counterfactuals"]
+    assert painted["error"] is None and hidden["error"] is None and hidden["control"]
+    assert painted["rolled"] == hidden["rolled"] == induced
+    found = painted["share"] >= 0.7 and hidden["share"] < 0.7
+    assert answer["verdict"] == ("found" if found else "partly"), answer["says"]
+    report = json.loads((out / "report.json").read_text())
+    shown = {h["name"]: h for h in report["hypotheses"]}
+    assert shown["thin-obstacles"]["verdict"] == answer["verdict"]
