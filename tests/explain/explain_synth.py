@@ -157,6 +157,7 @@ BOX = {"px": (-11.0, 11.0), "py": (100.0, 250.0), "theta": (-30.0, 30.0)}
 
 class CoveredConfig(PolicyConfig):
     trained: dict[str, tuple[float, float]] = {}  # state -> (lo, hi): the declared training box, default the spec's
+    elsewhere: bool = False  # declare the training images only, as a network trained in another scene does
 
 
 class CoveredCentroid(CentroidPolicy):
@@ -170,7 +171,13 @@ class CoveredCentroid(CentroidPolicy):
         box = {**BOX, **self.config.trained}
         axes = [np.linspace(lo, hi, n) for (lo, hi), n in zip(box.values(), (45, 31, 25))]
         grid = np.meshgrid(*axes, indexing="ij")
-        return TrainingData({k: g.ravel() for k, g in zip(box, grid)}, source=f"a declared grid over {box}")
+        states = {k: g.ravel() for k, g in zip(box, grid)}
+        if self.config.elsewhere:  # the same stripes, drawn by a scene of its own: no poses to compare with
+            scene = StripeScene(SceneConfig(brightness=BACKGROUND), None)
+            poses = np.stack([states["px"], states["py"], states["theta"]], axis=1)[::37]
+            return TrainingData({}, source=f"{len(poses)} training images from another scene, over {box}",
+                                observations=lambda: scene.observe(poses))
+        return TrainingData(states, source=f"a declared grid over {box}")
 
     def feature_map(self, observations):
         gray = np.asarray(observations, np.float64).mean(axis=-1)

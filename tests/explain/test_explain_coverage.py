@@ -32,6 +32,11 @@ def inside_run(plugins, tmp_path_factory):  # noqa: F811
     return _run(tmp_path_factory, "inside", _spec("{}"))
 
 
+@pytest.fixture(scope="module")
+def elsewhere_run(plugins, tmp_path_factory):  # noqa: F811
+    return _run(tmp_path_factory, "elsewhere", _spec("{px: [-6, 6]}, elsewhere: true"))
+
+
 def _explained(run) -> list[dict]:
     return [j for j in stored(run) if j["status"] == "explained"]
 
@@ -77,6 +82,25 @@ def test_a_failure_inside_the_declared_training_data_is_not_named_outside(inside
         assert cov["failing"]["distance"] < 0.05  # a training pose within the grid's spacing everywhere
         assert not cov["features"]["outside"]
         assert not {k["kind"]: k for k in j["kinds"]}["training coverage"]["names_cause"]
+
+
+def test_a_network_trained_in_another_scene_is_compared_in_its_features_alone(elsewhere_run, capsys):
+    # the policy declares no training poses, only images drawn elsewhere (the stripe always in view): the
+    # failing loop's frames, beyond 6 m where the stripe leaves the view, are far from every one of them
+    spec, run = elsewhere_run
+    out = explain(capsys, spec, run, "--variant", "nominal")
+    done = _explained(run)
+    assert done, out
+    for j in done:
+        cov = j["coverage"]
+        assert cov["states"] == [] and cov["training_poses"] == 0 and "failing" not in cov
+        assert cov["compared_with"] == "training images rendered where they were taken"
+        ft = cov["features"]
+        assert ft["training_images"] > 0 and ft["safe"] is not None, cov["notes"]
+        assert ft["outside"] and ft["failing"] >= 2 * ft["safe"]
+        assert cov["outside"] and cov["verdict"].startswith("outside the training data in the network's features")
+        assert {k["kind"]: k for k in j["kinds"]}["training coverage"]["names_cause"]
+    assert "training images rendered where they were taken), the failing loop" in (run / "report.html").read_text()
 
 
 def test_tiny_taxinet_declares_its_training_poses_from_the_recorded_recipe():

@@ -78,3 +78,13 @@ def test_training_on_several_buildings_records_the_recipe_and_errors_per_buildin
     assert set(meta["test_rooms"]) == {r.name for r in load_layout(layouts[2]).spec.rooms}
     assert all(e["labels"] > 0 and np.isfinite(e["waypoint_rmse_m"]) for e in meta["errors_by_building"]["train"].values())
     assert set(meta["errors_by_room"]) <= {r.name for p in layouts for r in load_layout(p).spec.rooms}
+    # the sample explain renders where the network is verified in another building: training poses only
+    sample = meta["coverage_sample"]
+    assert sample["buildings"] == ["lab", "clinic", "studio"]
+    rows = np.asarray(sample["poses"])
+    assert len(rows) == 24 and np.bincount(rows[:, 0].astype(int), minlength=3).tolist() == [12, 12, 0]
+    for b, name in ((0, "lab"), (1, "clinic")):
+        layout = load_layout(SPECS / "layouts" / f"{name}.yaml")
+        inside = rows[rows[:, 0] == b, 1:3]
+        train = [i for i, r in enumerate(layout.spec.rooms) if r.split == "train"]
+        assert np.isin(layout.room_of(inside), train).all()

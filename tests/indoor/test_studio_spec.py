@@ -61,3 +61,44 @@ def test_the_studio_thin_obstacle_hypothesis_is_answered_from_a_real_run(tmp_pat
     report = json.loads((out / "report.json").read_text())
     shown = {h["name"]: h for h in report["hypotheses"]}
     assert shown["thin-obstacles"]["verdict"] == answer["verdict"]
+
+
+@pytest.mark.slow
+def test_the_buildings_network_declares_its_training_images_rendered_in_their_own_buildings(tmp_path):
+    import shutil
+
+    from visreach.plugins.policies.waypoint_nav.train import render
+
+    record = json.loads((SPECS / "models" / "waypoint_nav_augmented.json").read_text())
+    variant = load_spec(SPECS / "waypoint-nav-studio.yaml").variants["nominal"]
+    policy = variant.policy.create(variant.system)
+    try:
+        data = policy.training_data()
+        assert data is not None and dict(data.states) == {}  # poses in other buildings mean nothing in the studio
+        sample = record["coverage_sample"]
+        assert f"{len(sample['poses'])} of the training poses recorded in waypoint_nav_augmented.json" in data.source
+        images = data.observations()
+        assert images.shape == (len(sample["poses"]), 64, 64, 3) and images.dtype == np.uint8
+        poses = np.asarray(sample["poses"])
+        assert set(poses[:, 0].astype(int)) == {0, 1, 2, 3}  # lab, library, clinic, office; none in the studio
+        first = int(np.flatnonzero(poses[:, 0] == 2)[0])  # a clinic pose: drawn in the clinic, not the studio
+        pose = poses[first:first + 1, 1:]
+        assert np.array_equal(images[first], render(SPECS / "layouts" / "clinic.yaml", pose, 64, 64)[0])
+        assert not np.array_equal(images[first], render(SPECS / "layouts" / "studio.yaml", pose, 64, 64)[0])
+        assert policy.feature_map(images[:3]).shape == (3, 64)
+    finally:
+        policy.close()
+    # a training building changed since: its images would not be those trained on, so none are declared
+    for sub in ("layouts", "models"):
+        shutil.copytree(SPECS / sub, tmp_path / sub)
+    shutil.copy(SPECS / "waypoint-nav-studio.yaml", tmp_path)
+    lab = tmp_path / "layouts" / "lab.yaml"
+    text = lab.read_text()
+    assert "bounds: [0, 0, 12, 10]" in text
+    lab.write_text(text.replace("bounds: [0, 0, 12, 10]", "bounds: [0, 0, 12.5, 10]"))
+    moved = load_spec(tmp_path / "waypoint-nav-studio.yaml").variants["nominal"]
+    policy = moved.policy.create(moved.system)
+    try:
+        assert policy.training_data() is None
+    finally:
+        policy.close()

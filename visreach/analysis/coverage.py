@@ -39,6 +39,15 @@ OUTSIDE_FEATURES = ("outside the training data in the network's features: {fail:
 INSIDE = "inside the training data: nearest training pose {fail} away (safe neighbours {safe})"
 AS_FAR = ("no farther from the training data than its safe neighbours: nearest training pose {fail} away (safe "
           "neighbours {safe})")
+INSIDE_FEATURES = ("inside the training data in the network's features: {fail:.2g} from the nearest training image "
+                   "(safe neighbours {safe:.2g}, in units of the training images' spacing)")
+INSIDE_FEATURES_ALONE = ("inside the training data in the network's features: {fail:.2g} from the nearest training "
+                         "image, in units of the training images' spacing (no succeeding neighbour to compare with)")
+FAR_FEATURES_ALONE = ("{fail:.2g} training-image spacings from the nearest training image in the network's features; no "
+                      "succeeding neighbour to compare with, so whether that is why it fails is not established")
+AS_FAR_FEATURES = ("no farther from the training data than its safe neighbours in the network's features: {fail:.2g} "
+                   "from the nearest training image (safe neighbours {safe:.2g}, in units of the training images' "
+                   "spacing)")
 
 
 @dataclass(frozen=True)
@@ -158,21 +167,27 @@ def explain_coverage(loop, ref_loop, budget, x0: np.ndarray, horizon: float, dt:
     system = variant.system
     out = {"source": training.source, "options": options.to_json(), "notes": [], "verdict": None, "outside": False}
     names = [s for s in system.states if s in training.states]
-    if not names:
+    # trained in other scenes: the training images are compared in the network's features, not by pose
+    elsewhere = not training.states and training.observations is not None
+    if not names and not elsewhere:
         out["notes"].append(f"the training states ({', '.join(training.states)}) are not states of this system")
         return out
-    cols = [system.states.index(n) for n in names]
-    axes = {a.name: a for a in grid.axes}
-    scale = np.array([(axes[n].hi - axes[n].lo) if n in axes else 1.0 for n in names])
-    period = np.array([training.periods.get(n, (axes[n].hi - axes[n].lo) if n in axes and axes[n].periodic else np.inf)
-                       for n in names])
-    units = {n: axes[n].unit for n in names if n in axes}
-    config = variant.sensor.config.model_dump(mode="json")
-    chosen, which = condition_samples(training, config)
-    points = np.stack([np.asarray(training.states[n], np.float64) for n in names], axis=1)[chosen]
-    out.update(states=names, scale={n: float(s) for n, s in zip(names, scale)}, training_poses=int(len(points)),
-               compared_with=which)
-    index = Nearest(points, scale, period)
+    if elsewhere:
+        out.update(states=[], training_poses=0, compared_with="training images rendered where they were taken")
+        index = points = None
+    else:
+        cols = [system.states.index(n) for n in names]
+        axes = {a.name: a for a in grid.axes}
+        scale = np.array([(axes[n].hi - axes[n].lo) if n in axes else 1.0 for n in names])
+        period = np.array([training.periods.get(n, (axes[n].hi - axes[n].lo) if n in axes and axes[n].periodic
+                                                else np.inf) for n in names])
+        units = {n: axes[n].unit for n in names if n in axes}
+        config = variant.sensor.config.model_dump(mode="json")
+        chosen, which = condition_samples(training, config)
+        points = np.stack([np.asarray(training.states[n], np.float64) for n in names], axis=1)[chosen]
+        out.update(states=names, scale={n: float(s) for n, s in zip(names, scale)}, training_poses=int(len(points)),
+                   compared_with=which)
+        index = Nearest(points, scale, period)
     steps = int(np.ceil(horizon / dt - 1e-9))
 
     # the failing loop, up to its point of no return
@@ -199,18 +214,37 @@ def explain_coverage(loop, ref_loop, budget, x0: np.ndarray, horizon: float, dt:
 
     # the nearest succeeding neighbours
     tries = neighbours[:options.neighbour_tries]
+    safe_states = []
     if not tries or not budget.allows(steps * len(tries)):
         out["notes"].append("no succeeding neighbours to compare with (none given, or the render budget ran out)")
+    else:
+        xn = np.array([[s[n] for n in system.states] for s in tries])
+        rn = loop.rollout(xn, horizon, dt, hold=True, live_only=True)
+        ok = np.flatnonzero(~rn.failed)[:options.neighbours]
+        out["neighbours_tried"] = len(tries)
+        out["neighbours"] = [tries[i] for i in ok]
+        if not len(ok):
+            out["notes"].append(f"none of the {len(tries)} nearest states outside the tube succeeds")
+        safe_states = [rn.states[:, b] for b in ok]
+
+    if elsewhere:
+        # with no neighbour to compare, the distance itself still says how far from the training images it strays
+        feats = _features(loop, names, points, failing, safe_states, budget, options, out["notes"],
+                          observations=training.observations)
+        if feats is None:
+            return out
+        out["features"], out["outside"] = feats, feats["outside"]
+        if feats["safe"] is None:
+            out["verdict"] = (INSIDE_FEATURES_ALONE if feats["failing"] <= options.feature_margin
+                              else FAR_FEATURES_ALONE).format(fail=feats["failing"])
+        else:
+            form = (OUTSIDE_FEATURES if feats["outside"] else INSIDE_FEATURES
+                    if feats["failing"] <= options.feature_margin else AS_FAR_FEATURES)
+            out["verdict"] = form.format(fail=feats["failing"], safe=feats["safe"])
+        log(f"explain: {label}: coverage: {out['verdict']}")
         return out
-    xn = np.array([[s[n] for n in system.states] for s in tries])
-    rn = loop.rollout(xn, horizon, dt, hold=True, live_only=True)
-    ok = np.flatnonzero(~rn.failed)[:options.neighbours]
-    out["neighbours_tried"] = len(tries)
-    out["neighbours"] = [tries[i] for i in ok]
-    if not len(ok):
-        out["notes"].append(f"none of the {len(tries)} nearest states outside the tube succeeds")
+    if not safe_states:
         return out
-    safe_states = [rn.states[:, b] for b in ok]
 
     fail = loop_distance(index, failing[:, cols], names)
     fail["time_s"] = float(ro.times[fail["frame"]])
@@ -234,16 +268,17 @@ def explain_coverage(loop, ref_loop, budget, x0: np.ndarray, horizon: float, dt:
     return out
 
 
-def _features(loop, names: list[str], points: np.ndarray, failing: np.ndarray, safe_states: list[np.ndarray], budget,
-              options: CoverageOptions, notes: list) -> dict | None:
+def _features(loop, names: list[str], points: np.ndarray | None, failing: np.ndarray, safe_states: list[np.ndarray],
+              budget, options: CoverageOptions, notes: list, observations=None) -> dict | None:
     """Feature distances: the failing loop's frames and the safe neighbours' against a sample of
-    training poses, all rendered with the variant's camera; None where the policy has no feature map."""
+    training poses rendered with the variant's camera, or against the training images `observations()`
+    gives; None where the policy has no feature map."""
     dep = list(loop.variant.system.depends_on)
-    if not set(dep) <= set(names):
+    if observations is None and not set(dep) <= set(names):
         notes.append(f"no feature distances: the camera sees {', '.join(dep)}, not all among the training states")
         return None
-    pick = np.random.default_rng(0).choice(len(points), size=min(options.feature_samples, len(points)), replace=False)
-    pick.sort()
+    n_train = options.feature_samples if observations is not None else len(points)
+    pick = np.sort(np.random.default_rng(0).choice(n_train, size=min(options.feature_samples, n_train), replace=False))
     fail_rows = failing[_even(len(failing), options.frames)]
     safe_rows = [s[_even(len(s), options.frames)] for s in safe_states]
     need = len(pick) + len(fail_rows) + sum(len(s) for s in safe_rows)
@@ -259,15 +294,23 @@ def _features(loop, names: list[str], points: np.ndarray, failing: np.ndarray, s
     fail_f = fmap(fail_rows[:, loop.pose_index])
     if fail_f is None:
         return None
-    cols_of = {n: i for i, n in enumerate(names)}
-    train_f = fmap(points[pick][:, [cols_of[n] for n in dep]])
+    if observations is not None:
+        images = np.asarray(observations())
+        if len(images) > options.feature_samples:
+            images = images[np.sort(np.random.default_rng(0).choice(len(images), options.feature_samples, replace=False))]
+        pick = np.arange(len(images))
+        train_f = np.asarray(loop.policy.feature_map(images), np.float64).reshape(len(images), -1)
+    else:
+        cols_of = {n: i for i, n in enumerate(names)}
+        train_f = fmap(points[pick][:, [cols_of[n] for n in dep]])
     own, _ = Nearest(train_f, np.ones(train_f.shape[1])).query(train_f, exclude_self=True)
     apart = own[own > 0]  # images identical to another (the same view from two poses) say nothing of spacing
     spacing = float(np.median(apart)) if len(apart) else 1.0
     fidx = Nearest(train_f, np.full(train_f.shape[1], spacing))
     fail_d = float(fidx.query(fail_f)[0].max())
     safe_d = [float(fidx.query(fmap(s[:, loop.pose_index]))[0].max()) for s in safe_rows]
-    outside = clear_gap(fail_d, max(safe_d), options, options.feature_margin)
-    return {"training_images": int(len(pick)), "spacing": spacing, "failing": fail_d, "safe": max(safe_d),
-            "safe_each": safe_d, "outside": outside, "dims": int(train_f.shape[1])}
+    outside = bool(safe_d) and clear_gap(fail_d, max(safe_d), options, options.feature_margin)
+    return {"training_images": int(len(pick)), "spacing": spacing, "failing": fail_d,
+            "safe": max(safe_d) if safe_d else None, "safe_each": safe_d, "outside": outside,
+            "dims": int(train_f.shape[1])}
 

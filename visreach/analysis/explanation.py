@@ -35,8 +35,9 @@ from .region_parts import removal_text, shows_text
 from .trajectories import DEFAULT_DT, is_image, open_loop
 
 # 2: scene parts; 3: frames before the point of no return; 4: coverage and conditions; 5: visibility
-# proved by rollouts, control parts within a bound on their area ratio; 8: a proved box in scene parts
-EXPLAIN_VERSION = 8
+# proved by rollouts, control parts within a bound on their area ratio; 8: a proved box in scene parts; 9: training
+# coverage in the network's features for a network trained in other scenes (TrainingData.observations)
+EXPLAIN_VERSION = 9
 # a difference mode's own version (vision modes' stored explanations stay valid): 1: training coverage too
 DIFFERENCE_VERSION = 1
 CAUSED = "caused by region {r}: masking it turns the failure into a success"

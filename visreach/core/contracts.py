@@ -134,13 +134,19 @@ class TrainingData:
     `visreach explain` can say whether a failure lies outside it: the training states by name
     ({"px": [N], ...}, in the system's units), how they were obtained (stored, or reproduced from the
     recorded recipe and seed), and optionally the sensor conditions of the samples (sensor config
-    overrides such as {"time_of_day": 21.0}, and each sample's index into them)."""
+    overrides such as {"time_of_day": 21.0}, and each sample's index into them).
+
+    A network trained in other scenes than the variant's (another building) declares no states, whose
+    values would mean places elsewhere, but `observations`: a function giving a sample of its training
+    images [M, ...] as the sensor gives them, rendered where they were taken. Coverage is then measured
+    in the network's features alone."""
 
     states: Mapping[str, np.ndarray]
     source: str
     conditions: tuple[Mapping[str, object], ...] = ()
     condition: np.ndarray | None = None  # [N] int, index into `conditions`
     periods: Mapping[str, float] = field(default_factory=dict)  # state -> period, for angles that wrap
+    observations: Callable[[], np.ndarray] | None = None
 
     def __len__(self) -> int:
         return len(next(iter(self.states.values()))) if self.states else 0

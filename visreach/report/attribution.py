@@ -267,6 +267,14 @@ def _kinds_html(j: dict) -> str:
             out.append(f"<p>In the network's features ({ft['dims']} numbers, {ft['training_images']} training poses "
                        f"rendered by this camera): failing {ft['failing']:.3g}, safe neighbours at most "
                        f"{ft['safe']:.3g} training-image spacings from the nearest training image.</p>")
+    elif cov.get("features"):  # trained in other scenes: features alone
+        ft = cov["features"]
+        out.append(f"<p>Training coverage: {H.esc(cov['source'])}. In the network's features ({ft['dims']} numbers, "
+                   f"{ft['training_images']} training images rendered where they were taken), the failing loop, up to "
+                   f"its point of no return (t = {cov['point_of_no_return']['time_s']:.1f} s), strays as far as "
+                   f"{ft['failing']:.3g} training-image spacings from the nearest training image; "
+                   + (f"its safe neighbours as far as {ft['safe']:.3g}." if ft.get("safe") is not None
+                      else "no succeeding neighbour was found to compare with.") + "</p>")
     cond = j.get("conditions") or {}
     if cond.get("sweep"):
         out.append(f"<p>Conditions: every image blended with the {H.esc(cond['other'])} image of the same state "

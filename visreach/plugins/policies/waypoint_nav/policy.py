@@ -114,6 +114,8 @@ class WaypointNavPolicy(Policy):
         try:
             record = json.loads(record_path.read_text())
             places = [self.system.spec_dir / "layouts", record_path.parent.parent / "layouts"]
+            if isinstance(record["layout"], list):
+                return self._elsewhere(record_path, record, places)
             layout = next(p / record["layout"] for p in places if (p / record["layout"]).is_file())
             poses = _poses(str(record_path), record_path.stat().st_mtime_ns, str(layout))
         except (OSError, ValueError, KeyError, TypeError, StopIteration):
@@ -124,6 +126,38 @@ class WaypointNavPolicy(Policy):
                                     f"{record['args']['seed']} in {record_path.name} (the poses were not stored), "
                                     f"in the training rooms ({', '.join(record.get('train_rooms', []))})"),
                             periods={s.theta: 2 * np.pi})
+
+    def _elsewhere(self, record_path: Path, record: dict, places: list[Path]) -> TrainingData | None:
+        """Weights trained in several buildings: their poses mean places in those buildings, not in the
+        spec's, so the training data is the record's sample of training images, rendered in their own
+        buildings (found as the single-building case finds its layout, checked by fingerprint)."""
+        sample = record.get("coverage_sample")
+        if not sample or not sample["poses"]:
+            return None
+        layouts = []
+        for name in sample["buildings"]:
+            path = next((p / f"{name}.yaml" for p in places if (p / f"{name}.yaml").is_file()), None)
+            layouts.append(None if path is None else str(path))
+        poses = np.asarray(sample["poses"], np.float64)
+        used = sorted({int(b) for b in poses[:, 0]})
+        if any(layouts[b] is None for b in used):
+            return None
+        from visreach.worlds.layout import load_layout
+
+        prints = record.get("layout_fingerprint") or {}
+        for b in used:  # another layout of the same name would give other images than those trained on
+            name = sample["buildings"][b]
+            if load_layout(layouts[b]).fingerprint != prints.get(name):
+                return None
+        key = (str(record_path), record_path.stat().st_mtime_ns, tuple(layouts), tuple(self.image_hw))
+
+        def observations() -> np.ndarray:
+            return _training_images(*key)
+
+        return TrainingData(states={}, observations=observations,
+                            source=(f"{len(poses)} of the training poses recorded in {record_path.name}, in "
+                                    f"{', '.join(sample['buildings'][b] for b in used)}, rendered in their own "
+                                    "buildings"))
 
     def feature_map(self, observations: np.ndarray) -> np.ndarray:
         """The image encoder's output [B, 64], the features the head reads with the goal and speeds."""
@@ -159,3 +193,16 @@ def _poses(record_path: str, _mtime: int, layout: str) -> np.ndarray:
     from .train import training_poses
 
     return training_poses(json.loads(Path(record_path).read_text()), Path(layout))
+
+
+@lru_cache(maxsize=2)
+def _training_images(record_path: str, _mtime: int, layouts: tuple, image_hw: tuple) -> np.ndarray:
+    """The record's coverage sample rendered, building by building, with the training camera."""
+    from .train import render
+
+    poses = np.asarray(json.loads(Path(record_path).read_text())["coverage_sample"]["poses"], np.float64)
+    out = np.empty((len(poses), image_hw[0], image_hw[1], 3), np.uint8)
+    for b in sorted({int(v) for v in poses[:, 0]}):
+        rows = poses[:, 0] == b
+        out[rows] = render(Path(layouts[b]), poses[rows, 1:], image_hw[1], image_hw[0])
+    return out

@@ -236,6 +236,20 @@ def training_poses(record: dict, layout_path: Path) -> np.ndarray:
     return sample_poses(layout, experts, "train", int(args["images"]), rng)[0]
 
 
+def coverage_sample(poses: np.ndarray, building: np.ndarray, names: list[str], n: int = 240, seed: int = 0) -> dict:
+    """A seeded sample of n training poses, as even over the buildings as they allow, for the JSON record: where
+    the network is verified in a building it was not trained in, `explain` renders these in their own
+    buildings and compares the failing loop's images with them in the network's features."""
+    rng = np.random.default_rng(seed)
+    have = [np.flatnonzero(building == b) for b in range(len(names))]
+    each = max(1, n // max(1, sum(len(h) > 0 for h in have)))
+    rows = []
+    for b, idx in enumerate(have):
+        for i in np.sort(rng.choice(idx, size=min(each, len(idx)), replace=False)) if len(idx) else []:
+            rows.append([b, *(round(float(v), 4) for v in poses[i])])
+    return {"buildings": list(names), "poses": rows}
+
+
 def _print_errors(label: str, e: dict) -> None:
     print(f"  {label:22s}: waypoint RMSE {e['waypoint_rmse_m']:.3f} m (median {e['waypoint_median_m']:.3f}), "
           f"heading RMSE {e['heading_rmse_deg']:.1f} deg (median {e['heading_median_deg']:.1f}), "
@@ -383,6 +397,8 @@ def main(argv: list[str] | None = None) -> int:
                    "labels_per_image": args.labels_per_image, "epochs": args.epochs, "augment": args.augment, "optimizer": "Adam, cosine schedule",
                    "lr": args.lr, "batch_images": args.batch, "image_hw": [args.height, args.width], "seed": args.seed},
         "train_errors": tr_err, "test_errors": te_err, "errors_by_building": by_building, "errors_by_room": by_room,
+        **({"coverage_sample": coverage_sample(tr_pose, tr_bld, names, seed=args.seed)}
+           if tr_pose is not None and not one else {}),
         "args": {k: ([str(x) for x in v] if isinstance(v, list) and v and isinstance(v[0], Path) else
                      str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "timings_s": {"total": round(time.perf_counter() - t0, 1), "training": round(t2 - t1, 1)},
