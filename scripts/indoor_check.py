@@ -90,16 +90,26 @@ def doomed(args):
         np.save(args.out, d.mask)
 
 
-def checked_nodes(data, n, seed):
+def checked_nodes(data, n, seed, balanced=False):
     """Seeded random grid nodes that are free and more than one cell from the tube's boundary (every
-    neighbour within one cell has the same verdict and is free): (index tuple, states [n, 5], eligible)."""
+    neighbour within one cell has the same verdict and is free): (index tuple, states [n, 5], eligible).
+    `balanced`: half of them where the tube says fail, half where it says reach (as many as there are),
+    so that a tube holding most of the floor is checked on its failures too."""
     from scipy import ndimage
 
     grid, fail, free = data.grid, data.tube, data.obstacle > 0
     modes = ["wrap" if a.periodic else "nearest" for a in grid.axes]
     same = ndimage.maximum_filter(fail, size=3, mode=modes) == ndimage.minimum_filter(fail, size=3, mode=modes)
     eligible = np.flatnonzero((same & ndimage.minimum_filter(free, size=3, mode=modes)).reshape(-1))
-    pick = np.random.default_rng(seed).choice(eligible, size=min(n, len(eligible)), replace=False)
+    rng = np.random.default_rng(seed)
+    if balanced:
+        says = fail.reshape(-1)[eligible]
+        halves = [eligible[says], eligible[~says]]
+        k = min(n // 2, len(halves[0]))
+        pick = np.concatenate([rng.choice(halves[0], size=k, replace=False),
+                               rng.choice(halves[1], size=min(n - k, len(halves[1])), replace=False)])
+    else:
+        pick = rng.choice(eligible, size=min(n, len(eligible)), replace=False)
     idx = np.unravel_index(pick, grid.shape)
     return idx, np.stack([grid.coordinates[d][i] for d, i in enumerate(idx)], axis=1), eligible
 
@@ -203,7 +213,7 @@ def tube(args):
             continue
         grid, fail = data.grid, data.tube
         free = data.obstacle > 0
-        idx, x0, eligible = checked_nodes(data, args.n, args.seed)
+        idx, x0, eligible = checked_nodes(data, args.n, args.seed, balanced=args.balanced)
         pick = x0
         loop = ClosedLoop(data.variant)
         t = time.perf_counter()
@@ -557,6 +567,8 @@ def main():
             p.add_argument("--n", type=int, default=200)
             p.add_argument("--variant", action="append", help="check only these variants")
         if name == "tube":
+            p.add_argument("--balanced", action="store_true",
+                           help="half the nodes where the tube says fail, half where it says reach")
             p.add_argument("--doomed", help="a doomed mask from `doomed --out` on the same grid")
             p.add_argument("--json")
         if name == "building":
