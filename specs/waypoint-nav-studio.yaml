@@ -103,6 +103,8 @@ report:
             high table leg at (7.4, 3.0): [1.0, 0.9, 0.0]
             high table leg at (7.8, 1.8): [1.0, 0.9, 0.0]
             high table leg at (7.8, 3.0): [1.0, 0.9, 0.0]
+        - name: the legs drawn 0.15 m wide
+          set: ["sensor.config.widen={high table leg: 0.15}"]   # in view only: the obstacles stay 0.05 m
         - name: the legs taken out of view
           remove:
             - high table leg at (7.4, 1.8)
@@ -121,6 +123,11 @@ report:
           recolour:
             pole at (4.5, 3.5): [1.0, 0.9, 0.0]
             pole at (4.5, 5.5): [1.0, 0.9, 0.0]
+        - name: the pillars drawn 0.3 m wide
+          set: ["sensor.config.widen={pole: 0.3}"]
+        - name: the coat stands drawn 0.3 m wide
+          set: ["sensor.config.widen={coat stand pole: 0.3}"]
+          control: true     # as thin, but out of this set's view: it should save none
       samples: 48
   explain:
     budget: {renders: 40000, seconds: 600}

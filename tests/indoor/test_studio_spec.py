@@ -53,10 +53,11 @@ def test_the_studio_thin_obstacle_hypothesis_is_answered_from_a_real_run(tmp_pat
     sites = {c["hit"] for c in answer["crash_sites"]}
     assert sites and sites <= names | {"outside the layout", "the failure set"}, sites
     assert any(h.startswith("high table leg") for h in sites), sites
-    painted, hidden = answer["counterfactuals"]
-    assert painted["error"] is None and hidden["error"] is None and hidden["control"]
-    assert painted["rolled"] == hidden["rolled"] == induced
-    found = painted["share"] >= 0.7 and hidden["share"] < 0.7
+    cfs = {c["name"]: c for c in answer["counterfactuals"]}
+    hidden = cfs.pop("the legs taken out of view")
+    assert hidden["control"] and all(c["error"] is None for c in (hidden, *cfs.values()))
+    assert {c["rolled"] for c in (hidden, *cfs.values())} == {induced}
+    found = max(c["share"] for c in cfs.values()) >= 0.7 and hidden["share"] < 0.7
     assert answer["verdict"] == ("found" if found else "partly"), answer["says"]
     report = json.loads((out / "report.json").read_text())
     shown = {h["name"]: h for h in report["hypotheses"]}

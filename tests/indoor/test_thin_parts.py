@@ -135,6 +135,35 @@ def test_the_leg_is_drawn_where_it_stands(probe_sensor):
     assert changed[labels == k].mean() > 0.8 and not (changed & (labels != k)).any()
 
 
+def test_widen_draws_a_leg_wider_and_leaves_the_obstacle_as_it_is(probe):
+    """`widen` (an ablation of how thin a part looks): the widened leg covers more pixels, on both sides of
+    where it stood, and the set source's obstacle is the same thin leg; an unknown kind is refused."""
+    from visreach.plugins.sensors.sapien_indoor import IndoorSensor, IndoorSensorConfig
+
+    pose = np.array([(1.0, 3.0, 0.0)])
+    name = "high table leg at (1.9, 3.3)"
+    counts = {}
+    for widen in ({}, {"high table leg": 0.15}):
+        config = IndoorSensorConfig.model_validate({"layout": str(probe), "camera": {"width": 64, "height": 64},
+                                                    "widen": widen}, context={"spec_dir": probe.parent})
+        IndoorSensor.check(config, make_system())
+        s = IndoorSensor(config, make_system())
+        try:
+            parts = s.scene_parts()
+            labels = parts.segment(pose)[0]
+            counts[bool(widen)] = int((labels == parts.names.index(name)).sum())
+            assert np.array_equal(parts.observe_without(pose, ()), s.observe(pose))  # both scenes widen alike
+        finally:
+            s.close()
+    assert counts[True] >= 2 * counts[False] > 0, counts
+    layout = load_layout(probe)
+    assert [f for f in layout.footprints if f"{f.kind} at ({f.cx:.1f}, {f.cy:.1f})" == name][0].hx < 0.03
+    bad = IndoorSensorConfig.model_validate({"layout": str(probe), "widen": {"table legs": 0.15}},
+                                            context={"spec_dir": probe.parent})
+    with pytest.raises(UserError, match="no part or kind of part 'table legs' \\(did you mean 'high table leg'"):
+        IndoorSensor.check(bad, make_system())
+
+
 def test_glass_panes_render_as_the_layout_says(probe_sensor):
     """The clear pane is not drawn (the floor behind it shows through); the frosted one is, in its material."""
     parts = probe_sensor.scene_parts()

@@ -6,7 +6,7 @@ clockwise from +x, radians unless `heading_unit: deg`; so x' = v cos(theta), y' 
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field
 
@@ -53,4 +53,9 @@ class IndoorSensorConfig(_Strict):
     show_glass: bool = Field(
         False, description="draw the clear glass panes as opaque boxes of the `glass` material (an ablation: "
         "a visible pane instead of the floor seen through it)",
+    )
+    widen: dict[str, Annotated[float, Field(gt=0.0, le=2.0)]] = Field(
+        default_factory=dict,
+        description="draw the named parts at least this wide (m), e.g. {high table leg: 0.15} or one part "
+        "{'pole at (4.5, 3.5)': 0.3}: an ablation of how thin a thing looks; the obstacle set is unchanged",
     )

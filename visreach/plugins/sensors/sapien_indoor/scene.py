@@ -16,6 +16,7 @@ the obstacle set; only their frames and sills are visible) unless the layout mak
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -79,6 +80,20 @@ class IndoorScene:
         self._tiles[name] = spec.scale
         return m
 
+    def _drawn(self) -> list[Box | None]:
+        """Each box of `layout.parts` as drawn (None: not drawn): clear glass only with `show_glass`, and the
+        parts `widen` names (by name, or by kind: the name before " at (") at least that wide."""
+        out = []
+        for b, name in zip(self.layout.parts, part_names(self.layout)):
+            if not (b.visible or (self.config.show_glass and b.kind == "glass")):
+                out.append(None)
+                continue
+            w = self.config.widen.get(name, self.config.widen.get(name.split(" at (")[0]))
+            if w is not None:
+                b = dataclasses.replace(b, half=(max(b.half[0], w / 2), max(b.half[1], w / 2), b.half[2]))
+            out.append(b)
+        return out
+
     def _build_static(self):
         """One entity per named part (part_names), within it one mesh per material; merged: one entity."""
         if self.merged:
@@ -90,8 +105,8 @@ class IndoorScene:
             shapes.setdefault(f"{f.material} floor", []).append(
                 quad(x0, x1, y0, y1, 0.0005 * i, self._tiles[f.material], mat))
         by_part: dict[str, dict[str, list[Box]]] = {}
-        for b, name in zip(self.layout.parts, part_names(self.layout)):
-            if b.visible or (self.config.show_glass and b.kind == "glass"):
+        for b, name in zip(self._drawn(), part_names(self.layout)):
+            if b is not None:
                 by_part.setdefault(name, {}).setdefault(b.material, []).append(b)
         for name, looks in by_part.items():
             for material, boxes in looks.items():
@@ -108,8 +123,8 @@ class IndoorScene:
             x0, y0, x1, y1 = f.rect
             body.attach(quad(x0, x1, y0, y1, 0.0005 * i, self._tiles[f.material], mat))
         by_material: dict[str, list[Box]] = {}
-        for b in self.layout.parts:
-            if b.visible or (self.config.show_glass and b.kind == "glass"):
+        for b in self._drawn():
+            if b is not None:
                 by_material.setdefault(b.material, []).append(b)
         for name, boxes in by_material.items():
             mat = self._material(name)

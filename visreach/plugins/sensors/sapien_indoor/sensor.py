@@ -30,6 +30,16 @@ class IndoorSensor(SapienSensor):
         unknown = [m for m in config.materials if m not in layout.materials]
         if unknown:
             raise UserError(f"sensor.config.materials: the layout {config.layout} has no materials {unknown}")
+        names = set(layout.part_names)
+        kinds = {n.split(" at (")[0] for n in names}
+        for key in config.widen:
+            if key not in names and key not in kinds:
+                import difflib
+
+                near = difflib.get_close_matches(key, sorted(kinds | names), n=3, cutoff=0.5)
+                raise UserError(f"sensor.config.widen: the layout {config.layout} has no part or kind of part {key!r}"
+                                + (f" (did you mean {', '.join(map(repr, near))}?)" if near else
+                                   f"; kinds: {', '.join(sorted(kinds - {''}))}"))
 
     def __init__(self, config: IndoorSensorConfig, system: System):
         self.layout = load_layout(config.layout)
