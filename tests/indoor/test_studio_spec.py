@@ -27,8 +27,11 @@ def test_the_studio_thin_obstacle_hypothesis_is_answered_from_a_real_run(tmp_pat
     entry = [h for h in load_spec(path).base.spec.report.hypotheses if h.name == "thin-obstacles"]
     assert entry, "the studio spec has no thin-obstacles hypothesis"
     box = entry[0].box
-    # only this entry, at fewer samples: the others are the same machinery
-    keep = json.dumps([dict(entry[0].model_dump(exclude_none=True), samples=6)])
+    # only this entry, at fewer samples, without the counterfactual that loads the spec again (a renderer of
+    # its own): the others are the same machinery
+    h = entry[0].model_dump(exclude_none=True)
+    h["counterfactuals"] = [c for c in h["counterfactuals"] if not c["set"]]
+    keep = json.dumps([dict(h, samples=6)])
     loaded = load_spec(path, COARSE + [f"report.hypotheses={keep}"])
     out = tmp_path / "run"
     verify(loaded, out, workers=1, log=lambda m: None)
