@@ -11,6 +11,7 @@
     python scripts/indoor_check.py summary RUN --doomed M.npy    # failures of each variant, vision's outside the doomed set
     python scripts/indoor_check.py rooms [--n 100]               # camera and expert reach, in train rooms and the held-out office
     python scripts/indoor_check.py crashes RUN [--n 200]         # what the camera loop hits from vision-induced states
+    python scripts/indoor_check.py waypoints RUN --hypothesis recess  # do the network's waypoints point into walls?
     python scripts/indoor_check.py building --layout studio --goal 6 4.5 [--weights W] [--n 100]
                                                                  # camera and expert reach in another building
 
@@ -480,6 +481,47 @@ def crashes(args):
                   f"{' (' + ', '.join(f'{k}: {v}' for k, v in other.most_common(3)) + ')' if other else ''}, {timed_out} time out")
 
 
+def waypoints(args):
+    """Where the network's waypoints point, along the camera loop's rollouts from a hypothesis's
+    vision-induced states (RUN/hypotheses/NAME.json): the share of frames before the crash whose waypoint
+    (world frame) lies inside the inflated obstacles, against the expert's waypoints at the same states. The
+    paper's recess finding names a waypoint into the wall as the cause."""
+    from visreach.core.loader import load_spec
+    from visreach.core.simulate import ClosedLoop
+    from visreach.plugins.policies.waypoint_nav.expert import Expert
+
+    loaded = load_spec(SPEC, args.set)
+    answer = json.loads((Path(args.run) / "hypotheses" / f"{args.hypothesis}.json").read_text())
+    names = loaded.base.system.states
+    x0 = np.array([[s["start"][n] for n in names] for s in answer["states"] if s["vision_induced"]])
+    layout, goal = spec_layout(loaded)
+    inflate = float(loaded.base.spec.obstacles.config.get("inflate", 0.18))
+    expert = Expert(layout, goal, inflate=inflate)
+    loop = ClosedLoop(loaded.base)
+    ro = loop.rollout(x0, horizon=loaded.base.spec.analysis.horizon, dt=0.1, hold=True)
+    frames = []
+    for b in range(len(x0)):
+        end = len(ro.times) if not np.isfinite(ro.failure_time[b]) else int(np.searchsorted(ro.times, ro.failure_time[b]))
+        frames.append(ro.states[:max(end, 1), b])
+    xs = np.concatenate(frames)
+    wp = np.concatenate([loop.policy.waypoints(loop.policy.encode(loop.sensor.observe(xs[i:i + 256, :3])), xs[i:i + 256])
+                         for i in range(0, len(xs), 256)])
+    loop.close()
+    c, s_ = np.cos(xs[:, 2]), np.sin(xs[:, 2])
+    world = np.stack([xs[:, 0] + c * wp[:, 0] - s_ * wp[:, 1], xs[:, 1] + s_ * wp[:, 0] + c * wp[:, 1]], axis=1)
+    ew, _, valid = expert.waypoints(xs[:, :3])
+    print(f"{args.hypothesis}: {len(x0)} vision-induced states, {len(xs)} camera frames before the crash")
+    for what, margin in (("inside an obstacle itself", 0.0), ("within the robot's radius of one", inflate)):
+        inside = layout.signed_distance(world) < margin
+        e_inside = layout.signed_distance(ew[:, :2]) < margin
+        cuts = np.cumsum([len(f) for f in frames])[:-1]
+        per_run, e_run = np.split(inside, cuts), np.split(np.where(valid, e_inside, np.nan), cuts)
+        print(f"  waypoint {what}: the network's in {inside.mean():.1%} of the frames (the last 10 of each run "
+              f"{np.mean([r[-10:].mean() for r in per_run]):.1%}; runs with any {sum(r.any() for r in per_run)} of "
+              f"{len(per_run)}); the expert's at the same states in {e_inside[valid].mean():.1%} of the "
+              f"{valid.sum()} it can plan from (the last 10 of each run {np.nanmean(np.concatenate([r[-10:] for r in e_run])):.1%})")
+
+
 def compare(args):
     """Two runs of the spec on different grids (x, y at 51 against 76, v and omega at 6 against 11):
     their verdicts on the nodes both grids have, and each run's vision-induced share."""
@@ -548,7 +590,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
     for name in ("reach", "doomed", "tube", "field", "hypotheses", "summary", "rooms", "crashes", "resolve",
-                 "compare", "building"):
+                 "compare", "building", "waypoints"):
         p = sub.add_parser(name)
         p.add_argument("--set", action="append", default=[], help="spec override KEY=VALUE")
         p.add_argument("--seed", type=int, default=0)
@@ -577,6 +619,9 @@ def main():
             p.add_argument("--weights", help="the network, relative to specs/ (models/...pt)")
             p.add_argument("--n", type=int, default=100)
             p.add_argument("--json")
+        if name == "waypoints":
+            p.add_argument("run")
+            p.add_argument("--hypothesis", required=True, help="a report.hypotheses entry answered in RUN")
         if name == "compare":
             p.add_argument("run")
             p.add_argument("other", help="a run of the spec on another x, y grid")
@@ -605,7 +650,7 @@ def main():
     SPEC = args.spec.resolve()
     {"reach": reach, "doomed": doomed, "tube": tube, "field": field, "hypotheses": hypotheses,
      "summary": summary, "rooms": rooms, "crashes": crashes, "resolve": resolve,
-     "compare": compare, "building": building}[args.what](args)
+     "compare": compare, "building": building, "waypoints": waypoints}[args.what](args)
 
 
 if __name__ == "__main__":
