@@ -39,8 +39,8 @@ between a bar table's legs is free. Lintels above doorways are drawn but are no 
 """
 
 from .format import LAYOUT_VERSION, LayoutSpec, MaterialSpec, RoomSpec
-from .parts import Box, Rect, rect_signed_distance
+from .parts import Box, Rect, part_label, rect_signed_distance
 from .plan import Layout, load_layout, parse_layout
 
 __all__ = ["LAYOUT_VERSION", "Box", "Layout", "LayoutSpec", "MaterialSpec", "Rect", "RoomSpec", "load_layout",
-           "parse_layout", "rect_signed_distance"]
+           "parse_layout", "part_label", "rect_signed_distance"]

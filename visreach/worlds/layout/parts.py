@@ -227,6 +227,11 @@ def part_name(label: str, x: float, y: float) -> str:
     return f"{label} at ({x:.1f}, {y:.1f})"
 
 
+def part_label(name: str) -> str:
+    """The kind of part a name (part_name) gives, without where it stands: "chair leg"."""
+    return name.split(" at (")[0]
+
+
 def furniture_obstacles(f: FurnitureSpec, boxes: list[Box], robot_height: float) -> tuple[list[str], list[Rect]]:
     """The named part of each of the piece's boxes, and its obstacles: by parts, every box whose bottom is
     below the robot, named by its part ("table leg at (x, y)", at the box's own centre); otherwise the

@@ -22,7 +22,7 @@ import math
 import numpy as np
 import sapien
 
-from visreach.worlds.layout import Box, Layout
+from visreach.worlds.layout import Box, Layout, part_label
 
 from ..sapien_common.geometry import quat_yaw_pitch
 from ..sapien_common.meshes import box_mesh, camera, picture, quad, texture
@@ -82,13 +82,13 @@ class IndoorScene:
 
     def _drawn(self) -> list[Box | None]:
         """Each box of `layout.parts` as drawn (None: not drawn): clear glass only with `show_glass`, and the
-        parts `widen` names (by name, or by kind: the name before " at (") at least that wide."""
+        parts `widen` names (by name, or by kind: part_label) at least that wide."""
         out = []
         for b, name in zip(self.layout.parts, part_names(self.layout)):
             if not (b.visible or (self.config.show_glass and b.kind == "glass")):
                 out.append(None)
                 continue
-            w = self.config.widen.get(name, self.config.widen.get(name.split(" at (")[0]))
+            w = self.config.widen.get(name, self.config.widen.get(part_label(name)))
             if w is not None:
                 b = dataclasses.replace(b, half=(max(b.half[0], w / 2), max(b.half[1], w / 2), b.half[2]))
             out.append(b)

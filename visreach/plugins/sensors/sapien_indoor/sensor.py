@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from visreach.core.contracts import System
 from visreach.core.errors import UserError
-from visreach.worlds.layout import load_layout
+from visreach.worlds.layout import load_layout, part_label
 
 from ..sapien_common.sensor import SapienSensor
 from .config import IndoorSensorConfig
@@ -31,7 +31,7 @@ class IndoorSensor(SapienSensor):
         if unknown:
             raise UserError(f"sensor.config.materials: the layout {config.layout} has no materials {unknown}")
         names = set(layout.part_names)
-        kinds = {n.split(" at (")[0] for n in names}
+        kinds = {part_label(n) for n in names}
         for key in config.widen:
             if key not in names and key not in kinds:
                 import difflib
