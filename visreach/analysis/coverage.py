@@ -125,6 +125,16 @@ def state_verdict(fail: dict, safe: list[dict], units: dict, options: CoverageOp
     return form.format(fail=_per_state(fail["per_state"], units), safe=_per_state(far["per_state"], units)), outside
 
 
+def feature_verdict(feats: dict, options: CoverageOptions) -> str:
+    """The verdict from feature distances alone (state_verdict's rule, in training-image spacings), where
+    the training poses cannot be compared: the failing loop's distance and its safe neighbours' if any."""
+    near = feats["failing"] <= options.feature_margin
+    if feats["safe"] is None:
+        return (INSIDE_FEATURES_ALONE if near else FAR_FEATURES_ALONE).format(fail=feats["failing"])
+    form = OUTSIDE_FEATURES if feats["outside"] else INSIDE_FEATURES if near else AS_FAR_FEATURES
+    return form.format(fail=feats["failing"], safe=feats["safe"])
+
+
 def condition_samples(training, sensor_config: dict) -> tuple[np.ndarray, str]:
     """The training samples taken under the variant's own sensor condition, where the policy declares
     conditions and one of them is the variant's (else all), and what was chosen, in words."""
@@ -234,13 +244,7 @@ def explain_coverage(loop, ref_loop, budget, x0: np.ndarray, horizon: float, dt:
         if feats is None:
             return out
         out["features"], out["outside"] = feats, feats["outside"]
-        if feats["safe"] is None:
-            out["verdict"] = (INSIDE_FEATURES_ALONE if feats["failing"] <= options.feature_margin
-                              else FAR_FEATURES_ALONE).format(fail=feats["failing"])
-        else:
-            form = (OUTSIDE_FEATURES if feats["outside"] else INSIDE_FEATURES
-                    if feats["failing"] <= options.feature_margin else AS_FAR_FEATURES)
-            out["verdict"] = form.format(fail=feats["failing"], safe=feats["safe"])
+        out["verdict"] = feature_verdict(feats, options)
         log(f"explain: {label}: coverage: {out['verdict']}")
         return out
     if not safe_states:
@@ -277,11 +281,10 @@ def _features(loop, names: list[str], points: np.ndarray | None, failing: np.nda
     if observations is None and not set(dep) <= set(names):
         notes.append(f"no feature distances: the camera sees {', '.join(dep)}, not all among the training states")
         return None
-    n_train = options.feature_samples if observations is not None else len(points)
-    pick = np.sort(np.random.default_rng(0).choice(n_train, size=min(options.feature_samples, n_train), replace=False))
+    n_train = options.feature_samples if observations is not None else min(options.feature_samples, len(points))
     fail_rows = failing[_even(len(failing), options.frames)]
     safe_rows = [s[_even(len(s), options.frames)] for s in safe_states]
-    need = len(pick) + len(fail_rows) + sum(len(s) for s in safe_rows)
+    need = n_train + len(fail_rows) + sum(len(s) for s in safe_rows)
     if not budget.allows(need):
         notes.append("no feature distances: the render budget ran out")
         return None
@@ -294,15 +297,17 @@ def _features(loop, names: list[str], points: np.ndarray | None, failing: np.nda
     fail_f = fmap(fail_rows[:, loop.pose_index])
     if fail_f is None:
         return None
+
+    def sample(n: int) -> np.ndarray:  # at most feature_samples of the n, seeded, in order
+        return np.sort(np.random.default_rng(0).choice(n, size=min(options.feature_samples, n), replace=False))
+
     if observations is not None:
         images = np.asarray(observations())
-        if len(images) > options.feature_samples:
-            images = images[np.sort(np.random.default_rng(0).choice(len(images), options.feature_samples, replace=False))]
-        pick = np.arange(len(images))
+        images = images[sample(len(images))]
         train_f = np.asarray(loop.policy.feature_map(images), np.float64).reshape(len(images), -1)
     else:
         cols_of = {n: i for i, n in enumerate(names)}
-        train_f = fmap(points[pick][:, [cols_of[n] for n in dep]])
+        train_f = fmap(points[sample(len(points))][:, [cols_of[n] for n in dep]])
     own, _ = Nearest(train_f, np.ones(train_f.shape[1])).query(train_f, exclude_self=True)
     apart = own[own > 0]  # images identical to another (the same view from two poses) say nothing of spacing
     spacing = float(np.median(apart)) if len(apart) else 1.0
@@ -310,7 +315,7 @@ def _features(loop, names: list[str], points: np.ndarray | None, failing: np.nda
     fail_d = float(fidx.query(fail_f)[0].max())
     safe_d = [float(fidx.query(fmap(s[:, loop.pose_index]))[0].max()) for s in safe_rows]
     outside = bool(safe_d) and clear_gap(fail_d, max(safe_d), options, options.feature_margin)
-    return {"training_images": int(len(pick)), "spacing": spacing, "failing": fail_d,
+    return {"training_images": int(len(train_f)), "spacing": spacing, "failing": fail_d,
             "safe": max(safe_d) if safe_d else None, "safe_each": safe_d, "outside": outside,
             "dims": int(train_f.shape[1])}
 
