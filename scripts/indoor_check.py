@@ -39,6 +39,8 @@ def spec_layout(loaded):
 
     cfg = loaded.base.spec.obstacles.config
     return load_layout(SPEC.parent / cfg["layout"]), tuple(loaded.base.spec.policy.config["goal"])
+
+
 BOUNDS = {"a": (-1.0, 1.0), "alpha": (-2.0, 2.0)}  # the planner's acceleration clip (spec limits)
 
 
@@ -425,8 +427,6 @@ def crashes(args):
     x0 = np.stack([grid.coordinates[d][i] for d, i in enumerate(idx)], axis=1)
     from types import SimpleNamespace
 
-    from visreach.worlds.layout import load_layout
-
     layout, _ = spec_layout(loaded)
     if args.reuse:  # the rollouts of an earlier `crashes --out` from the same nodes
         saved = np.load(args.reuse)
@@ -484,8 +484,8 @@ def crashes(args):
 def waypoints(args):
     """Where the network's waypoints point, along the camera loop's rollouts from a hypothesis's
     vision-induced states (RUN/hypotheses/NAME.json): the share of frames before the crash whose waypoint
-    (world frame) lies inside the inflated obstacles, against the expert's waypoints at the same states. The
-    paper's recess finding names a waypoint into the wall as the cause."""
+    (world frame) lies inside an obstacle, or within the robot's radius of one, against the expert's
+    waypoints at the same states. The paper's recess finding names a waypoint into the wall as the cause."""
     from visreach.core.loader import load_spec
     from visreach.core.simulate import ClosedLoop
     from visreach.plugins.policies.waypoint_nav.expert import Expert
