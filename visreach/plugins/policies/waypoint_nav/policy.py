@@ -132,11 +132,11 @@ class WaypointNavPolicy(Policy):
         spec's, so the training data is the record's sample of training images, rendered in their own
         buildings (found as the single-building case finds its layout, checked by fingerprint)."""
         sample = record.get("coverage_sample")
-        if not sample or not sample["poses"]:
+        if not sample or not sample["poses"] or len(sample["buildings"]) != len(record["layout"]):
             return None
         layouts = []
-        for name in sample["buildings"]:
-            path = next((p / f"{name}.yaml" for p in places if (p / f"{name}.yaml").is_file()), None)
+        for file in record["layout"]:  # the files trained on, in the order the sample numbers its buildings
+            path = next((p / file for p in places if (p / file).is_file()), None)
             layouts.append(None if path is None else str(path))
         poses = np.asarray(sample["poses"], np.float64)
         used = sorted({int(b) for b in poses[:, 0]})
