@@ -106,3 +106,24 @@ def test_the_buildings_network_declares_its_training_images_rendered_in_their_ow
         assert policy.training_data() is None
     finally:
         policy.close()
+
+
+@pytest.mark.parametrize("sample", [{"buildings": ["lab"], "poses": [1.0, 2.0, 3.0]},
+                                    {"buildings": ["lab"], "poses": [[7, 1.0, 2.0, 0.0]]},
+                                    {"buildings": ["lab"], "poses": [[0, 1.0, 2.0]]}])
+def test_a_malformed_coverage_sample_declares_no_training_data(tmp_path, sample):
+    import shutil
+
+    for sub in ("layouts", "models"):
+        shutil.copytree(SPECS / sub, tmp_path / sub)
+    shutil.copy(SPECS / "waypoint-nav-studio.yaml", tmp_path)
+    path = tmp_path / "models" / "waypoint_nav_augmented.json"
+    record = json.loads(path.read_text())
+    record["layout"], record["coverage_sample"] = ["lab.yaml"], sample
+    path.write_text(json.dumps(record))
+    variant = load_spec(tmp_path / "waypoint-nav-studio.yaml").variants["nominal"]
+    policy = variant.policy.create(variant.system)
+    try:
+        assert policy.training_data() is None
+    finally:
+        policy.close()

@@ -139,8 +139,10 @@ class WaypointNavPolicy(Policy):
             path = next((p / file for p in places if (p / file).is_file()), None)
             layouts.append(None if path is None else str(path))
         poses = np.asarray(sample["poses"], np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 4:  # rows of (building, x, y, theta)
+            return None
         used = sorted({int(b) for b in poses[:, 0]})
-        if any(layouts[b] is None for b in used):
+        if not set(used) <= set(range(len(layouts))) or any(layouts[b] is None for b in used):
             return None
         from visreach.worlds.layout import load_layout
 
