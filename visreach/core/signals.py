@@ -1,4 +1,5 @@
-"""SIGTERM (what `kill`, systemd and batch schedulers send) stops a run the way Ctrl-C does."""
+"""SIGTERM (what `kill`, systemd and batch schedulers send) stops a run the way Ctrl-C does; and a
+Ctrl-C during sampling is never lost."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from contextlib import contextmanager
 from typing import Iterator
 
 
-_received = threading.Event()
+_received = threading.Event()  # SIGTERM
+_interrupted = threading.Event()  # SIGINT inside polled(), until it is seen to propagate
 _polled = threading.Event()
 
 
@@ -38,19 +40,40 @@ def sigterm_as_interrupt() -> Iterator[None]:
         _received.clear()
 
 
+def _interrupt(signum, frame):
+    _interrupted.set()
+    raise KeyboardInterrupt
+
+
 @contextmanager
 def polled() -> Iterator[None]:
-    """Inside, SIGTERM only sets a flag that check_terminated() raises: an exception raised by the
-    handler can land in a finalizer, where Python prints it and carries on."""
+    """Inside, SIGTERM only sets a flag that check_terminated() raises, and a Ctrl-C is raised at once
+    and also remembered until it propagates: an exception raised by a handler can land in a finalizer
+    (a renderer's, a file's), where Python prints it and carries on, and the run would then finish as
+    if never stopped. check_terminated() raises it again."""
+    # Only over Python's own Ctrl-C handler: a process that ignores Ctrl-C (a worker whose parent
+    # handles it) goes on ignoring it.
+    main = (threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+    before = signal.signal(signal.SIGINT, _interrupt) if main else None
+    _interrupted.clear()
     _polled.set()
     try:
         yield
+    except KeyboardInterrupt:
+        _interrupted.clear()  # it got out: whoever catches it decides, with no stale flag left behind
+        raise
     finally:
         _polled.clear()
+        if main:
+            signal.signal(signal.SIGINT, before)
     check_terminated()
 
 
 def check_terminated() -> None:
+    if _interrupted.is_set():
+        _interrupted.clear()
+        raise KeyboardInterrupt
     if _received.is_set():
         _received.clear()
         raise Terminated()
