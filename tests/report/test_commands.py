@@ -43,6 +43,18 @@ def test_simulate_matches_tube_at_clear_states(ideal_run, tmp_path, capsys, star
     assert ("fails at" in text) == fails
 
 
+def test_simulate_beyond_the_runs_grid_gives_no_tube_verdict(ideal_run, tmp_path, capsys):
+    # The nearest edge node's verdict would read as the tube's, for a state the tube never covered.
+    _, _, run = ideal_run
+    out = tmp_path / "sim"
+    code, text, err = run_cli(["simulate", IDEAL, "--from", "px=1,py=900,theta=0", "--out", str(out), "--run",
+                               str(run), "--horizon", "1", *sum((["--set", s] for s in OTHER_GRID), [])], capsys)
+    assert code == 0, err
+    record = json.loads((out / "record.json").read_text())
+    assert record["in_tube"] is None and record["tube_agrees"] is None
+    assert "beyond the run's grid (py in [100, 250])" in text
+
+
 def test_simulate_json_and_user_errors(tmp_path, capsys):
     out = tmp_path / "sim"
     code, text, _ = run_cli(["simulate", IDEAL, "--from", "px=2,py=120,theta=5", "--json", "--horizon", "2",

@@ -112,10 +112,11 @@ def simulate(spec, state, variant, out, as_json, horizon, dt, masks, blends, run
               "perturbations": perturb.describe() if perturb else [], "renders": traj.renders,
               "blend_renders": perturb.renders if perturb else 0,
               "wall_s": round(wall, 3), "trajectory": traj_file, "frames": [], "strip": None}
+    beyond = run_data.grid.outside(start) if run_data is not None else ()
     if run_data is not None:
-        idx = run_data.grid.nearest_index(start)
-        record["in_tube"] = bool(run_data.tube[idx])
-        record["tube_agrees"] = record["in_tube"] == traj.failed
+        # Beyond the grid the nearest edge node's verdict is not the tube's: say so instead of guessing.
+        record["in_tube"] = None if beyond else bool(run_data.tube[run_data.grid.nearest_index(start)])
+        record["tube_agrees"] = None if beyond else record["in_tube"] == traj.failed
     label = v.name + (" (perturbed)" if perturb else "")
     outcome = _outcome(traj)
     _write_pictures(v, traj, label, outcome, state, out_dir, frames, record, _atomic_write)
@@ -123,7 +124,10 @@ def simulate(spec, state, variant, out, as_json, horizon, dt, masks, blends, run
     if as_json:
         click.echo(json.dumps(record, indent=2))
     else:
-        extra = f"; start state {'in' if record.get('in_tube') else 'outside'} the tube" if run_data is not None else ""
+        extra = "" if run_data is None else f"; start state {'in' if record['in_tube'] else 'outside'} the tube"
+        if beyond:
+            extra = "; start state beyond the run's grid (" + ", ".join(
+                f"{a.name} in [{a.lo:g}, {a.hi:g}]" for a in beyond) + "), where its tube says nothing"
         click.echo(f"{label} from {state}: {outcome} ({traj.renders} renders, {wall:.1f} s){extra}; "
                    f"written to {out_dir}/ ({traj_file}, record.json, topdown.png"
                    + (", strip.png, frames/" if traj.frames else "") + ")")

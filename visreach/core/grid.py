@@ -87,6 +87,10 @@ class Grid:
     def nearest_index(self, state: dict[str, float]) -> tuple[int, ...]:
         return tuple(a.nearest(state[a.name]) for a in self.axes)
 
+    def outside(self, state: dict[str, float]) -> tuple[Axis, ...]:
+        """The non-periodic axes whose range `state` lies beyond: there the grid says nothing."""
+        return tuple(a for a in self.axes if not a.periodic and not a.lo - 1e-9 <= state[a.name] <= a.hi + 1e-9)
+
     def interpolate(self, values: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Multilinear interpolation of grid-shaped `values` (trailing dims allowed) at points [B, ndim].
 
