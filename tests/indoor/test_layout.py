@@ -84,6 +84,8 @@ def test_rect_signed_distance_shapes():
     ({**BASE, "bounds": [0, 0, -1, 5]}, "xmin < xmax"),
     ({**BASE, "furniture": [{"type": "piano", "center": [1, 1]}]}, "furniture[0].type"),
     ({**BASE, "chairs": []}, "unknown key"),
+    ({**BASE, "rooms": [{"name": "far", "rect": [20, 20, 24, 24]}]}, "rooms[0] (far): its rect"),
+    ({**BASE, "lights": [{"position": [1, 1, 0]}]}, "lights[0]: its height 0 m is not above the floor"),
     ([1, 2], "must be a mapping"),
 ])
 def test_bad_layouts_are_user_errors_naming_the_file_and_problem(tmp_path, data, words):

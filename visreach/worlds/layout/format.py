@@ -182,6 +182,21 @@ class LayoutSpec(_Strict):
             raise ValueError(f"room names repeat: {names}")
         return self
 
+    @model_validator(mode="after")
+    def _inside(self):
+        # A room beyond the bounds has no free floor: its starts and training images would come from
+        # nowhere, silently. A light at or under the floor lights nothing.
+        x0, y0, x1, y1 = self.bounds
+        bad = [f"rooms[{i}] ({r.name}): its rect {list(r.rect)} is not inside the bounds {list(self.bounds)}"
+               for i, r in enumerate(self.rooms)
+               if not (x0 - 1e-9 <= r.rect[0] and y0 - 1e-9 <= r.rect[1] and r.rect[2] <= x1 + 1e-9
+                       and r.rect[3] <= y1 + 1e-9)]
+        bad += [f"lights[{i}]: its height {li.position[2]:g} m is not above the floor"
+                for i, li in enumerate(self.lights) if not li.position[2] > 0]
+        if bad:
+            raise ValueError("; ".join(bad))
+        return self
+
 
 BUILTIN_MATERIALS = {
     "wall": MaterialSpec(color=(0.78, 0.76, 0.7), roughness=0.9),
