@@ -24,6 +24,7 @@ import sapien
 
 from visreach.worlds.layout import Box, Layout, part_label
 
+from ..sapien_common.frames import whole_frame
 from ..sapien_common.geometry import quat_yaw_pitch
 from ..sapien_common.meshes import box_mesh, camera, picture, quad, texture
 from ..sapien_common.parts import PartBodies
@@ -192,16 +193,18 @@ class IndoorScene:
         bg = self.background
         with self._parts.without(removed):
             for i in range(len(x)):
-                self._shoot(x[i], y[i], theta[i])
-                out[i] = self._parts.labels(self.camera) if labels else picture(self.camera, bg)
+                with whole_frame():
+                    self._shoot(x[i], y[i], theta[i])
+                    out[i] = self._parts.labels(self.camera) if labels else picture(self.camera, bg)
         return out
 
     def points(self, x: float, y: float, theta: float) -> tuple[np.ndarray, np.ndarray]:
         """World coordinates [H, W, 3] of the surface seen through each pixel, and a mask [H, W] of
         the pixels that hit something (for checking the scene against the layout)."""
-        self._shoot(x, y, theta)
-        ps = self.camera.get_picture("PositionSegmentation")
-        alpha = self.camera.get_picture("Color")[..., 3]
+        with whole_frame():
+            self._shoot(x, y, theta)
+            ps = self.camera.get_picture("PositionSegmentation")
+            alpha = self.camera.get_picture("Color")[..., 3]
         local = ps[..., :3].astype(np.float64) / 1000.0  # OpenGL camera frame, millimetres
         model = np.asarray(self.camera.get_model_matrix(), dtype=np.float64)
         world = local @ model[:3, :3].T + model[:3, 3]

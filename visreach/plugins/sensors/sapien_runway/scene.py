@@ -30,6 +30,7 @@ from typing import Collection
 import numpy as np
 import sapien
 
+from ..sapien_common.frames import whole_frame
 from ..sapien_common.meshes import FACES as _FACES
 from ..sapien_common.meshes import box_mesh as _boxes
 from ..sapien_common.meshes import SHADER, camera, picture  # noqa: F401  (SHADER: for tests)
@@ -256,10 +257,11 @@ class RunwayScene:
         sky = self.sky
         with self._parts.without(removed):
             for i in range(len(pos)):
-                self.aircraft.set_pose(sapien.Pose(pos[i].tolist(), quat[i].tolist()))
-                self.scene.update_render()
-                self.camera.take_picture()
-                out[i] = self._parts.labels(self.camera) if labels else picture(self.camera, sky)
+                with whole_frame():
+                    self.aircraft.set_pose(sapien.Pose(pos[i].tolist(), quat[i].tolist()))
+                    self.scene.update_render()
+                    self.camera.take_picture()
+                    out[i] = self._parts.labels(self.camera) if labels else picture(self.camera, sky)
         return out
 
     def close(self):
