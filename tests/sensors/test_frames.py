@@ -78,3 +78,15 @@ def test_a_process_that_ignores_ctrl_c_still_ignores_it_in_a_frame():
             _spin()
     finally:
         signal.signal(signal.SIGINT, before)
+
+
+def test_a_sigterm_that_stops_a_run_is_held_too():
+    from visreach.core.signals import Terminated, sigterm_as_interrupt
+
+    done = []
+    with sigterm_as_interrupt(), pytest.raises(Terminated):
+        with whole_frame():
+            os.kill(os.getpid(), signal.SIGTERM)
+            _spin()
+            done.append(1)
+    assert done == [1]
