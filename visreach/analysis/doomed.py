@@ -18,6 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from visreach.core.engine import solved
 from visreach.core.errors import UserError
 from visreach.core.grid import Grid
 from visreach.core.loader import Variant
@@ -105,7 +106,7 @@ def doomed_set(variant: Variant, bounds: Mapping[str, tuple[float, float]], satu
     del fields
     solver = variant.solver.create(variant.system)
     try:
-        solution = solver.solve(problem, progress)
+        solution = solved(solver, problem, progress)
     finally:
         solver.close()
     return DoomedSet(grid, solution.value, mode, {**solution.info, "bounds": dict(bounds), "steps": solution.steps})

@@ -16,7 +16,7 @@ from .grid import Grid
 from .horizon import describe as describe_horizon
 from .horizon import extension, horizon_check
 from .loader import LoadedSpec, Variant
-from .problem import Problem, Solution
+from .problem import Problem, Solution, checked
 from .progress import Reporter
 from .sampling import Executor, LocalExecutor, Plan, Recipe
 from .sampling.plan import is_light
@@ -225,7 +225,19 @@ def _solve(solver, problem: Problem, title: str, reporter: Reporter) -> Solution
             advance(t - reached[0])
             reached[0] = t
 
-        return solver.solve(problem, progress)
+        return solved(solver, problem, progress)
+
+
+def solved(solver, problem: Problem, progress=None) -> Solution:
+    """The solver's answer, checked against the contract; an error raised inside it says whose it is."""
+    name = getattr(type(solver), "name", type(solver).__name__)
+    try:
+        solution = solver.solve(problem, progress)
+    except Exception as exc:
+        if not isinstance(exc, UserError):
+            exc.add_note(f"(raised inside solver plugin {name!r}, {type(solver).__module__})")
+        raise
+    return checked(solution, problem, name)
 
 
 def solve_variant(variant: Variant, sampled: dict, reporter: Reporter,

@@ -85,3 +85,51 @@ class Solution:
         if mode == "brat":
             return self.value > 0
         return self.value <= 0
+
+
+def checked(solution: object, problem: Problem, solver: str) -> Solution:
+    """`solution` as returned by `solver` for `problem`, refused with a UserError that names the solver
+    where it breaks the contract: a wrong type or shape, a non-finite or non-float value, a time or
+    stop reason that does not fit the horizon, a snapshot off the grid. A NaN would otherwise be read
+    as a verdict (NaN <= 0 is False: 'safe') and a wrong shape would fail far from its cause."""
+    def refuse(what: str) -> UserError:
+        return UserError(f"solver {solver!r} {what}; a solver must return a visreach.core.problem.Solution "
+                         "whose value is a float array of the grid's shape (check the plugin with "
+                         "visreach.testing.conformance)")
+
+    if not isinstance(solution, Solution):
+        raise refuse(f"returned a {type(solution).__name__}, not a Solution")
+    shape, horizon = problem.grid.shape, problem.horizon
+
+    def grid_array(values, what: str) -> np.ndarray:
+        try:
+            values = np.asarray(values)
+        except Exception as exc:  # a GPU tensor, say
+            raise refuse(f"gave {what} that is not an array ({type(values).__name__}: {exc})") from None
+        if values.shape != shape:
+            raise refuse(f"gave {what} of shape {values.shape}, not the grid's {shape}")
+        if values.dtype.kind != "f":
+            raise refuse(f"gave {what} of dtype {values.dtype}, not floating point")
+        bad = int((~np.isfinite(values)).sum())
+        if bad:
+            raise refuse(f"gave {what} with {bad} non-finite node(s) (NaN or infinity)")
+        return values
+
+    value = grid_array(solution.value, "a value")
+    snapshots = {}
+    for t, snap in dict(solution.snapshots).items():
+        if not (isinstance(t, (int, float, np.floating)) and -1e-12 <= float(t) <= horizon * (1 + 1e-9) + 1e-12):
+            raise refuse(f"gave a snapshot at t={t!r}, outside [0, horizon={horizon:g}]")
+        snapshots[float(t)] = grid_array(snap, f"the snapshot at t={float(t):g}")
+    try:
+        time, steps = float(solution.time), int(solution.steps)
+    except (TypeError, ValueError):
+        raise refuse(f"gave time {solution.time!r} and steps {solution.steps!r}, not numbers") from None
+    if solution.stop_reason not in ("horizon", "converged"):
+        raise refuse(f"gave stop reason {solution.stop_reason!r}, not 'horizon' or 'converged'")
+    if not (0 <= time <= horizon * (1 + 1e-9) + 1e-12) or steps < 0:
+        raise refuse(f"reached t={time:g} in {steps} steps, outside [0, horizon={horizon:g}]")
+    if solution.stop_reason == "horizon" and not math.isclose(time, horizon, rel_tol=1e-6, abs_tol=1e-9):
+        raise refuse(f"stopped at t={time:g} for 'horizon', which is {horizon:g}")
+    return Solution(value=value, time=time, steps=steps, stop_reason=solution.stop_reason, snapshots=snapshots,
+                    info=dict(solution.info or {}))
