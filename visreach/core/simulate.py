@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import plugin_outputs as outputs
 from .errors import UserError
 from .loader import Variant
 from .sets import ProblemSets
@@ -53,15 +54,20 @@ class ClosedLoop:
         self.sets = ProblemSets.of(variant)
 
     def control(self, states: np.ndarray, keep: list | None = None) -> np.ndarray:
-        observations = self.sensor.observe(states[:, self.pose_index])
+        v, b = self.variant, states.shape[0]
+        sensor, policy = f"sensor {v.sensor.name!r}", f"policy {v.policy.name!r}"
+        observations = outputs.batch(self.sensor.observe(states[:, self.pose_index]), b, f"{sensor} observe()",
+                                     "observations")
         if keep is not None:
             keep.append(observations)
-        action = self.policy.act(self.policy.encode(observations), states)
-        return np.asarray(action.controls, dtype=np.float64).reshape(states.shape[0], -1)
+        features = outputs.batch(self.policy.encode(observations), b, f"{policy} encode()", "features")
+        return outputs.controls(self.policy.act(features, states), b, len(v.system.controls), policy)[0]
 
     def derivative(self, states: np.ndarray, keep: list | None = None) -> tuple[np.ndarray, np.ndarray]:
         u = self.control(states, keep)
-        return np.asarray(self.dynamics.f(states, u), dtype=np.float64), u
+        f = outputs.derivatives(self.dynamics.f(states, u), states.shape[0], states.shape[1],
+                                f"dynamics {self.variant.dynamics.name!r}")
+        return f, u
 
     def failing(self, states: np.ndarray) -> np.ndarray:
         """True where a state counts as failed: in the failure set (brt) or in an obstacle (brat)."""

@@ -18,6 +18,7 @@ from typing import Mapping
 
 import numpy as np
 
+from .. import plugin_outputs as outputs
 from ..contracts import System
 from ..errors import UserError
 from .plan import Plan
@@ -86,18 +87,19 @@ class Pipeline:
 
     def compute(self, poses: np.ndarray, states: np.ndarray):
         """(field [b, per_pose, n], controls [b, per_pose, m], diagnostics {name: [b, per_pose]})."""
-        plan, system = self.recipe.plan, self.recipe.system
-        observations = self.sensor.observe(poses)
-        features = self.policy.encode(observations)
+        plan, system, recipe = self.recipe.plan, self.recipe.system, self.recipe
+        b, n = poses.shape[0], states.shape[0]
+        sensor, policy = f"sensor {recipe.sensor.name!r}", f"policy {recipe.policy.name!r}"
+        observations = outputs.batch(self.sensor.observe(poses), b, f"{sensor} observe()", "observations")
+        features = outputs.batch(self.policy.encode(observations), b, f"{policy} encode()", "features")
         del observations  # the images are the largest thing a batch holds; do not carry them to the next
         if plan.per_pose > 1:
             features = np.repeat(np.asarray(features), plan.per_pose, axis=0)
-        action = self.policy.act(features, states)
-        controls = np.asarray(action.controls, dtype=np.float64).reshape(states.shape[0], len(system.controls))
-        field = np.asarray(self.dynamics.f(states, controls), dtype=np.float64).reshape(states.shape)
+        controls, diagnostics = outputs.controls(self.policy.act(features, states), n, len(system.controls), policy)
+        field = outputs.derivatives(self.dynamics.f(states, controls), n, states.shape[1],
+                                    f"dynamics {recipe.dynamics.name!r}")
         _check_finite(states, system, controls=controls, field=field)
-        b = poses.shape[0]
-        diagnostics = {k: np.asarray(v, dtype=np.float64).reshape(b, plan.per_pose) for k, v in action.diagnostics.items()}
+        diagnostics = {k: v.reshape(b, plan.per_pose) for k, v in diagnostics.items()}
         return field.reshape(b, plan.per_pose, -1), controls.reshape(b, plan.per_pose, -1), diagnostics
 
     def close(self) -> None:
