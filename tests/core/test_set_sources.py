@@ -167,3 +167,19 @@ def test_a_crash_names_the_part_of_the_layout_it_hit(tmp_path, with_discs):
     discs = load(tmp_path, "{type: discs, config: {file: map.txt}}", registry=with_discs).base
     (hit,) = simulate(discs, np.array([[11.0, 5.2]]), horizon=2.0)
     assert hit.failed and hit.failure_time is not None and hit.hit is None
+
+
+@pytest.mark.parametrize("line, words", [
+    ("nan", r"set source 'discs' level\(\) gave NaN at \d+ of \d+ states"),
+    ("short", r"set source 'discs' level\(\) gave values of shape \(\d+,\) for \d+ states"),
+])
+def test_a_set_source_that_breaks_its_contract_is_named(tmp_path, with_discs, monkeypatch, line, words):
+    # NaN <= 0 is false: a NaN level would have read as free floor
+    real = Discs.level
+    broken = {"nan": lambda self, s: np.where(s[:, 0] > 10, np.nan, real(self, s)),
+              "short": lambda self, s: real(self, s)[:-1]}[line]
+    monkeypatch.setattr(Discs, "level", broken)
+    (tmp_path / "map.txt").write_text("8 6 1.0\n")
+    variant = load(tmp_path, "{type: discs, config: {file: map.txt}}", registry=with_discs).base
+    with pytest.raises(UserError, match=words):
+        level_functions(variant, variant.grid)

@@ -67,3 +67,17 @@ def derivatives(values, b: int, n: int, who: str) -> np.ndarray:
     if f.shape != (b, n):
         raise UserError(f"{who} f() gave derivatives of shape {f.shape} for {b} states; expected ({b}, {n})")
     return f
+
+
+def levels(values, b: int, who: str) -> np.ndarray:
+    """level [b] float64 from a set source's level(); a NaN would read as outside the set."""
+    try:
+        level = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"{who} level() gave values that are not numbers ({exc})") from None
+    if level.shape != (b,):
+        raise UserError(f"{who} level() gave values of shape {level.shape} for {b} states; expected ({b},)")
+    if np.isnan(level).any():
+        raise UserError(f"{who} level() gave NaN at {int(np.isnan(level).sum())} of {b} states; give a level "
+                        "function (<= 0 inside the set, > 0 outside) everywhere")
+    return level

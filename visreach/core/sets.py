@@ -10,6 +10,8 @@ from typing import Callable
 
 import numpy as np
 
+from . import plugin_outputs as outputs
+from .errors import UserError
 from .expr import BatchFunction
 from .grid import Grid
 
@@ -34,6 +36,10 @@ def obstacle_items(obstacles) -> list:
     return list(obstacles) if isinstance(obstacles, list) else [obstacles]
 
 
+def _checked_level(source) -> Level:
+    return lambda x: outputs.levels(source.level(x), len(x), f"set source {source.name!r}")
+
+
 class ProblemSets:
     """target(x): the failure set (brt/brs) or the goal (brat); obstacle(x): brat's obstacles or None.
 
@@ -48,7 +54,7 @@ class ProblemSets:
             self.target = condition_level([spec.goal], states, parameters)
             sources = iter(self.sources)
             levels = [condition_level([o], states, parameters) if isinstance(o, str)
-                      else next(sources).level for o in obstacle_items(spec.obstacles)]
+                      else _checked_level(next(sources)) for o in obstacle_items(spec.obstacles)]
             self.obstacle = union(levels)
         else:
             self.target = condition_level([spec.failure], states, parameters)
@@ -67,7 +73,9 @@ class ProblemSets:
             names = source.parts(states)
             if names is None:
                 continue
-            level = source.level(states)
+            if len(names) != len(states):
+                raise UserError(f"set source {source.name!r} parts() gave {len(names)} names for {len(states)} states")
+            level = _checked_level(source)(states)
             for k in np.flatnonzero(level < best):
                 best[k], out[k] = level[k], names[k]
         return out
