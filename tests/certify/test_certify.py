@@ -229,3 +229,34 @@ def test_the_python_api_certifies_and_reads_the_certified_set(tmp_path):
     assert arrays.attrs["certified_level"] == certs["nominal"]["level"]
     with pytest.raises(UserError, match="holds no variant"):
         vr.certify(loaded, run, ["dawn"], log=lambda m: None)
+
+
+def test_more_rollouts_than_certify_can_draw_are_refused_before_any(brt_run, tmp_path):
+    loaded, run = brt_run
+    with pytest.raises(UserError, match=r"ask for 13,815,510,552 rollouts from the tube's complement, more than "
+                                        r"the 1,638,400 uniform states"):
+        certified(loaded, run, epsilon=1e-9, confidence=0.999999)
+    with pytest.raises(UserError, match=r"--tube-samples asks for 2,000,000 rollouts from the tube"):
+        certified(loaded, run, tube_samples=2_000_000)
+    assert not (run / "certify").exists()
+
+
+def test_sigterm_stops_certify_with_its_own_exit_code_and_keeps_the_rollouts(tmp_path):
+    spec = tmp_path / "band.yaml"
+    spec.write_text(BRT)
+    assert run_cli("verify", spec, "--out", tmp_path / "run", "--variant", "nominal", "--quiet").returncode == 0
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "visreach.cli.main", "certify", str(spec), "--run",
+                             str(tmp_path / "run"), "--epsilon", "0.00005"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    folder = tmp_path / "run" / "certify"
+    deadline = time.monotonic() + 120
+    while not any(folder.glob("*")) and time.monotonic() < deadline:  # the first chunks are stored
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    log = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 143, log
+    assert "the finished rollouts are kept" in log and "aborted" not in log and "Traceback" not in log

@@ -26,12 +26,13 @@ from ..core.errors import UserError
 from ..core.files import atomic_write
 from .certificate import binomial_tail, clopper_pearson, level_correction, samples_needed
 from .certify_rollouts import CHUNK, ExecutorRoller, LocalRoller, PoolRoller, load, save, store_path, stream_key
-from .certify_sampling import EmptySet, StateSampler
+from .certify_sampling import DRAWN, EmptySet, StateSampler
 from .trajectories import DEFAULT_DT
 
 FOLDER = "certify"
 RESULT = "certificate.json"
 SHOWN = 50  # failing samples listed, with their commands
+STREAM_WORDS = {"safe": "tube's complement", "tube": "tube", "band": "band at the tube's boundary"}
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,14 @@ def certify(loaded, datas: dict, run_dir: Path, variants: list[str], options: Op
         f"{options.outliers} outlier(s) allowed: N = {n} rollouts from each tube's complement, plus "
         f"{options.tube_samples} from the tube and {options.band_samples} from the {options.band_cells}-cell band "
         f"at its boundary; seed {options.seed}; control held per {options.dt:g} s step")
+    for stream, count in counts.items():
+        if count > DRAWN:  # each stream draws at most DRAWN candidates: say so now, not after drawing them
+            what = {"safe": "--epsilon, --confidence and --outliers ask", "tube": "--tube-samples asks",
+                    "band": "--band-samples asks"}[stream]
+            fix = {"safe": "raise --epsilon, lower --confidence or allow fewer --outliers",
+                   "tube": "ask fewer --tube-samples", "band": "ask fewer --band-samples"}[stream]
+            raise UserError(f"{what} for {count:,} rollouts from the {STREAM_WORDS[stream]}, more than the "
+                            f"{DRAWN:,} uniform states certify draws from the grid's box; {fix}")
     plans, samplers = {}, {}
     try:
         for name in variants:
@@ -120,6 +129,10 @@ def certify(loaded, datas: dict, run_dir: Path, variants: list[str], options: Op
                 try:
                     states = s.draw(stream, chunks * CHUNK, options.seed)
                 except EmptySet as exc:
+                    if stream == "safe" and exc.have:
+                        raise UserError(f"variant {name}: N = {count:,} rollouts from the tube's complement, but only "
+                                        f"{exc.have:,} of the {DRAWN:,} states drawn from the grid's box lie in it; "
+                                        "raise --epsilon, lower --confidence or allow fewer --outliers") from None
                     if stream == "safe":
                         raise UserError(f"variant {name}: the tube covers the whole grid ({exc}); there is no safe "
                                         "set to certify") from None

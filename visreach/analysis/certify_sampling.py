@@ -24,7 +24,15 @@ MAX_ROUNDS = 200  # a set this rare in the box (under ~1e-6 of it) is reported e
 
 
 class EmptySet(Exception):
-    """The region a stream draws from holds (almost) none of the box."""
+    """The region a stream draws from holds too little of the box for the states asked: `have` of them
+    fell in it out of DRAWN candidates (none: the region is empty, or rarer than ~1e-6 of the box)."""
+
+    def __init__(self, message: str, have: int = 0):
+        super().__init__(message)
+        self.have = have
+
+
+DRAWN = MAX_ROUNDS * CANDIDATES  # the most candidates a stream draws: no stream can give more states
 
 
 class StateSampler:
@@ -95,7 +103,7 @@ class StateSampler:
             have += len(keep)
         else:
             if have < n:
-                raise EmptySet(f"{stream}: {have} of {MAX_ROUNDS * CANDIDATES} uniform states of the box fell in it")
+                raise EmptySet(f"{stream}: {have} of {DRAWN} uniform states of the box fell in it", have)
         return np.concatenate(out)[:n] if out else np.zeros((0, self.grid.ndim))
 
 

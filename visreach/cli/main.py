@@ -34,9 +34,12 @@ def main(argv: list[str] | None = None) -> None:
     debug = os.environ.get("VISREACH_DEBUG", "") not in ("", "0")
     try:
         cli.main(args=argv, prog_name="visreach", standalone_mode=False)
-    except click.exceptions.Abort:
-        click.echo("aborted", err=True)
-        sys.exit(130)
+    except click.exceptions.Abort as exc:
+        # click turns a KeyboardInterrupt in a command into Abort; a SIGTERM (signals.Terminated) that
+        # stopped it keeps its own exit code, as in the commands that catch it themselves
+        stopped = exc.__context__
+        click.echo("interrupted" if isinstance(stopped, KeyboardInterrupt) else "aborted", err=True)
+        sys.exit(getattr(stopped, "exit_code", 130))
     except click.ClickException as exc:
         exc.show()
         sys.exit(exc.exit_code)
