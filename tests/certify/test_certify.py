@@ -233,12 +233,16 @@ def test_the_python_api_certifies_and_reads_the_certified_set(tmp_path):
 
 def test_more_rollouts_than_certify_can_draw_are_refused_before_any(brt_run, tmp_path):
     loaded, run = brt_run
+    def written():  # the fixture's run is shared: other tests of this module certify it
+        return sorted((p.name, p.stat().st_mtime_ns) for p in (run / "certify").glob("*"))
+
+    before = written()
     with pytest.raises(UserError, match=r"ask for 13,815,510,552 rollouts from the tube's complement, more than "
                                         r"the 1,638,400 uniform states"):
         certified(loaded, run, epsilon=1e-9, confidence=0.999999)
     with pytest.raises(UserError, match=r"--tube-samples asks for 2,000,000 rollouts from the tube"):
         certified(loaded, run, tube_samples=2_000_000)
-    assert not (run / "certify").exists()
+    assert written() == before  # nothing drawn, rolled out or written
 
 
 def test_sigterm_stops_certify_with_its_own_exit_code_and_keeps_the_rollouts(tmp_path):
