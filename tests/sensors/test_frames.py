@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from visreach.plugins.sensors.sapien_common.frames import whole_frame
+from visreach.core.signals import held
 
 HERE = Path(__file__).resolve().parent
 
@@ -63,7 +63,7 @@ def _spin():
 def test_the_frame_finishes_before_the_interrupt_is_raised():
     done = []
     with pytest.raises(KeyboardInterrupt):
-        with whole_frame():
+        with held():
             os.kill(os.getpid(), signal.SIGINT)
             _spin()
             done.append(1)
@@ -73,7 +73,7 @@ def test_the_frame_finishes_before_the_interrupt_is_raised():
 def test_a_process_that_ignores_ctrl_c_still_ignores_it_in_a_frame():
     before = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        with whole_frame():
+        with held():
             os.kill(os.getpid(), signal.SIGINT)
             _spin()
     finally:
@@ -85,7 +85,7 @@ def test_a_sigterm_that_stops_a_run_is_held_too():
 
     done = []
     with sigterm_as_interrupt(), pytest.raises(Terminated):
-        with whole_frame():
+        with held():
             os.kill(os.getpid(), signal.SIGTERM)
             _spin()
             done.append(1)

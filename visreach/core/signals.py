@@ -70,6 +70,28 @@ def polled() -> Iterator[None]:
     check_terminated()
 
 
+@contextmanager
+def held(signums: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """Hold these signals over a step that must not be cut in half, then do what each would have done
+    (its handler's raise). Only Python handlers are held: an ignored signal stays ignored, a default
+    SIGTERM ends the process at once. Users: a SAPIEN frame in flight (a scene closed between
+    take_picture and reading the picture crashed with SIGSEGV), a sampling worker's launch."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = {s: h for s in signums if callable(h := signal.getsignal(s))}
+    caught: list[int] = []
+    for s in before:
+        signal.signal(s, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+    for s in dict.fromkeys(caught):
+        before[s](s, None)
+
+
 def check_terminated() -> None:
     if _interrupted.is_set():
         _interrupted.clear()

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 from typing import Callable, Iterator
 
 from ..errors import UserError
-from ..signals import check_terminated, polled
+from ..signals import check_terminated, held, polled
 from .worker import Recipe, Worker
 
 OnResult = Callable[..., None]
@@ -315,32 +315,23 @@ def _ctrl_c_held():
     An ignored signal stays ignored across exec (and Python then installs no handler of its own),
     so a terminal's Ctrl-C, which goes to the whole process group, reaches only this process, which
     stops the workers: one line, not a traceback from each worker still importing. Here Ctrl-C is
-    ignored only while a worker is launched (milliseconds; one pressed then is lost), and held, to
-    be raised once all are launched, in between.
+    ignored only while a worker is launched (milliseconds; one pressed then is lost), and held
+    (signals.held), to be raised once all are launched, in between.
     """
     if threading.current_thread() is not threading.main_thread():
         yield nullcontext
         return
-    held = []
-
-    def hold(*_):
-        held.append(1)
 
     @contextmanager
     def launching():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        holding = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
             yield
         finally:
-            signal.signal(signal.SIGINT, hold)
+            signal.signal(signal.SIGINT, holding)
 
-    handler = signal.signal(signal.SIGINT, hold)
-    try:
+    with held((signal.SIGINT,)):
         yield launching
-    finally:
-        signal.signal(signal.SIGINT, handler)
-    if held:
-        raise KeyboardInterrupt
 
 
 def _check_alive(procs, peaks, first: int = 0) -> None:

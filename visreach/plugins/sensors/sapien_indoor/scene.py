@@ -22,9 +22,9 @@ import math
 import numpy as np
 import sapien
 
+from visreach.core.signals import held
 from visreach.worlds.layout import Box, Layout, part_label
 
-from ..sapien_common.frames import whole_frame
 from ..sapien_common.geometry import quat_yaw_pitch
 from ..sapien_common.meshes import box_mesh, camera, picture, quad, texture
 from ..sapien_common.parts import PartBodies
@@ -193,7 +193,7 @@ class IndoorScene:
         bg = self.background
         with self._parts.without(removed):
             for i in range(len(x)):
-                with whole_frame():
+                with held():  # closing a scene mid-frame crashes it (core.signals.held)
                     self._shoot(x[i], y[i], theta[i])
                     out[i] = self._parts.labels(self.camera) if labels else picture(self.camera, bg)
         return out
@@ -201,7 +201,7 @@ class IndoorScene:
     def points(self, x: float, y: float, theta: float) -> tuple[np.ndarray, np.ndarray]:
         """World coordinates [H, W, 3] of the surface seen through each pixel, and a mask [H, W] of
         the pixels that hit something (for checking the scene against the layout)."""
-        with whole_frame():
+        with held():
             self._shoot(x, y, theta)
             ps = self.camera.get_picture("PositionSegmentation")
             alpha = self.camera.get_picture("Color")[..., 3]

@@ -30,7 +30,8 @@ from typing import Collection
 import numpy as np
 import sapien
 
-from ..sapien_common.frames import whole_frame
+from visreach.core.signals import held
+
 from ..sapien_common.meshes import FACES as _FACES
 from ..sapien_common.meshes import box_mesh as _boxes
 from ..sapien_common.meshes import SHADER, camera, picture  # noqa: F401  (SHADER: for tests)
@@ -257,7 +258,7 @@ class RunwayScene:
         sky = self.sky
         with self._parts.without(removed):
             for i in range(len(pos)):
-                with whole_frame():
+                with held():  # closing a scene mid-frame crashes it (core.signals.held)
                     self.aircraft.set_pose(sapien.Pose(pos[i].tolist(), quat[i].tolist()))
                     self.scene.update_render()
                     self.camera.take_picture()
