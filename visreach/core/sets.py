@@ -11,7 +11,6 @@ from typing import Callable
 import numpy as np
 
 from . import plugin_outputs as outputs
-from .errors import UserError
 from .expr import BatchFunction
 from .grid import Grid
 
@@ -73,8 +72,7 @@ class ProblemSets:
             names = source.parts(states)
             if names is None:
                 continue
-            if len(names) != len(states):
-                raise UserError(f"set source {source.name!r} parts() gave {len(names)} names for {len(states)} states")
+            outputs.batch(names, len(states), f"set source {source.name!r} parts()", "names")
             level = _checked_level(source)(states)
             for k in np.flatnonzero(level < best):
                 best[k], out[k] = level[k], names[k]
