@@ -32,7 +32,13 @@ from .trajectories import DEFAULT_DT
 FOLDER = "certify"
 RESULT = "certificate.json"
 SHOWN = 50  # failing samples listed, with their commands
-STREAM_WORDS = {"safe": "tube's complement", "tube": "tube", "band": "band at the tube's boundary"}
+# per stream: where it draws, the options that set its count, and how to ask for fewer
+STREAMS_TOLD = {
+    "safe": ("tube's complement", "--epsilon, --confidence and --outliers ask",
+             "raise --epsilon, lower --confidence or allow fewer --outliers"),
+    "tube": ("tube", "--tube-samples asks", "ask fewer --tube-samples"),
+    "band": ("band at the tube's boundary", "--band-samples asks", "ask fewer --band-samples"),
+}
 
 
 @dataclass(frozen=True)
@@ -108,11 +114,8 @@ def certify(loaded, datas: dict, run_dir: Path, variants: list[str], options: Op
         f"at its boundary; seed {options.seed}; control held per {options.dt:g} s step")
     for stream, count in counts.items():
         if count > DRAWN:  # each stream draws at most DRAWN candidates: say so now, not after drawing them
-            what = {"safe": "--epsilon, --confidence and --outliers ask", "tube": "--tube-samples asks",
-                    "band": "--band-samples asks"}[stream]
-            fix = {"safe": "raise --epsilon, lower --confidence or allow fewer --outliers",
-                   "tube": "ask fewer --tube-samples", "band": "ask fewer --band-samples"}[stream]
-            raise UserError(f"{what} for {count:,} rollouts from the {STREAM_WORDS[stream]}, more than the "
+            where, what, fix = STREAMS_TOLD[stream]
+            raise UserError(f"{what} for {count:,} rollouts from the {where}, more than the "
                             f"{DRAWN:,} uniform states certify draws from the grid's box; {fix}")
     plans, samplers = {}, {}
     try:
@@ -132,7 +135,7 @@ def certify(loaded, datas: dict, run_dir: Path, variants: list[str], options: Op
                     if stream == "safe" and exc.have:
                         raise UserError(f"variant {name}: N = {count:,} rollouts from the tube's complement, but only "
                                         f"{exc.have:,} of the {DRAWN:,} states drawn from the grid's box lie in it; "
-                                        "raise --epsilon, lower --confidence or allow fewer --outliers") from None
+                                        f"{STREAMS_TOLD['safe'][2]}") from None
                     if stream == "safe":
                         raise UserError(f"variant {name}: the tube covers the whole grid ({exc}); there is no safe "
                                         "set to certify") from None
