@@ -5,8 +5,6 @@ inside visreach or a field misaligned with its states."""
 from __future__ import annotations
 
 import re
-import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +14,10 @@ from pydantic import BaseModel
 import visreach.api as vr
 from visreach.core.contracts import Action, Policy, Sensor
 from visreach.core.errors import UserError
-from visreach.core.hookspecs import hookimpl
 from visreach.core.loader import load_spec
-from visreach.core.registry import build_registry
 from visreach.core.simulate import ClosedLoop
-from visreach.plugins import BUILTINS
+
+from plugin_modules import registry_with
 
 SPEC = Path(__file__).resolve().parents[2] / "specs" / "taxinet-ideal.yaml"
 SMALL = ["system.states.px.points=11", "system.states.py.points=5", "system.states.theta.points=11",
@@ -53,13 +50,7 @@ class PeerPolicy(Policy):
 
 @pytest.fixture
 def registry(monkeypatch):
-    module = types.ModuleType("visreach_test_peer_plugins")
-    module.register_sensors = hookimpl(lambda register: register(PeerSensor))
-    module.register_sensors.__name__ = "register_sensors"
-    module.register_policies = hookimpl(lambda register: register(PeerPolicy))
-    module.register_policies.__name__ = "register_policies"
-    monkeypatch.setitem(sys.modules, module.__name__, module)
-    return build_registry(entry_points=False, builtins=BUILTINS + (module.__name__,))
+    return registry_with(monkeypatch, "visreach_test_peer_plugins", sensors=PeerSensor, policies=PeerPolicy)
 
 
 def _spec(registry, how: str, plugin: str):

@@ -3,8 +3,6 @@ third-party map format registered through `register_set_sources`, and bad input 
 
 from __future__ import annotations
 
-import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -14,11 +12,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from visreach.core.contracts import SetSource, SpecPath
 from visreach.core.engine import level_functions
 from visreach.core.errors import SpecError, UserError
-from visreach.core.hookspecs import hookimpl
 from visreach.core.loader import load_spec
-from visreach.core.registry import build_registry
-from visreach.plugins import BUILTINS
 from visreach.worlds.layout import load_layout
+
+from plugin_modules import registry_with
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 OFFICE = SPECS / "layouts" / "office.yaml"
@@ -130,11 +127,7 @@ class Discs(SetSource):
 
 @pytest.fixture
 def with_discs(monkeypatch):
-    module = types.ModuleType("visreach_test_discs")
-    module.register_set_sources = hookimpl(lambda register: register(Discs))
-    module.register_set_sources.__name__ = "register_set_sources"
-    monkeypatch.setitem(sys.modules, module.__name__, module)
-    return build_registry(entry_points=False, builtins=BUILTINS + (module.__name__,))
+    return registry_with(monkeypatch, "visreach_test_discs", set_sources=Discs)
 
 
 def test_a_third_party_map_format_supplies_obstacles_the_same_way(tmp_path, with_discs):

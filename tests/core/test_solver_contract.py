@@ -4,8 +4,6 @@ an exception raised inside one says whose it is."""
 
 from __future__ import annotations
 
-import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -14,11 +12,10 @@ import pytest
 import visreach.api as vr
 from visreach.core.contracts import Solver
 from visreach.core.errors import UserError
-from visreach.core.hookspecs import hookimpl
 from visreach.core.loader import load_spec
 from visreach.core.problem import Solution
-from visreach.core.registry import build_registry
-from visreach.plugins import BUILTINS
+
+from plugin_modules import registry_with
 
 SPEC = Path(__file__).resolve().parents[2] / "specs" / "taxinet-ideal.yaml"
 SMALL = ["analysis.solver.type=peer", "analysis.solver.config={}", "system.states.px.points=11",
@@ -50,12 +47,7 @@ def _spec(monkeypatch, how: str):
                 raise ValueError("boom")
             return _answer(how, problem)
 
-    module = types.ModuleType("visreach_test_peer_solver")
-    module.register_solvers = hookimpl(lambda register: register(Peer))
-    module.register_solvers.__name__ = "register_solvers"
-    monkeypatch.setitem(sys.modules, module.__name__, module)
-    registry = build_registry(entry_points=False, builtins=BUILTINS + (module.__name__,))
-    return load_spec(SPEC, SMALL, registry=registry)
+    return load_spec(SPEC, SMALL, registry=registry_with(monkeypatch, "visreach_test_peer_solver", solvers=Peer))
 
 
 def test_a_solver_that_keeps_the_contract_is_read_as_it_answered(monkeypatch, tmp_path):
