@@ -5,6 +5,7 @@ bar table whose legs are the obstacle, is answered in the report from the run's 
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -69,8 +70,6 @@ def test_the_studio_thin_obstacle_hypothesis_is_answered_from_a_real_run(tmp_pat
 
 @pytest.mark.slow
 def test_the_buildings_network_declares_its_training_images_rendered_in_their_own_buildings(tmp_path):
-    import shutil
-
     from visreach.plugins.policies.waypoint_nav.train import render
 
     record = json.loads((SPECS / "models" / "waypoint_nav_augmented.json").read_text())
@@ -93,37 +92,38 @@ def test_the_buildings_network_declares_its_training_images_rendered_in_their_ow
     finally:
         policy.close()
     # a training building changed since: its images would not be those trained on, so none are declared
-    for sub in ("layouts", "models"):
-        shutil.copytree(SPECS / sub, tmp_path / sub)
-    shutil.copy(SPECS / "waypoint-nav-studio.yaml", tmp_path)
+    spec = _copied_studio(tmp_path)
     lab = tmp_path / "layouts" / "lab.yaml"
     text = lab.read_text()
     assert "bounds: [0, 0, 12, 10]" in text
     lab.write_text(text.replace("bounds: [0, 0, 12, 10]", "bounds: [0, 0, 12.5, 10]"))
-    moved = load_spec(tmp_path / "waypoint-nav-studio.yaml").variants["nominal"]
-    policy = moved.policy.create(moved.system)
-    try:
-        assert policy.training_data() is None
-    finally:
-        policy.close()
+    assert _training_data(spec) is None
 
 
 @pytest.mark.parametrize("sample", [{"buildings": ["lab"], "poses": [1.0, 2.0, 3.0]},
                                     {"buildings": ["lab"], "poses": [[7, 1.0, 2.0, 0.0]]},
                                     {"buildings": ["lab"], "poses": [[0, 1.0, 2.0]]}])
 def test_a_malformed_coverage_sample_declares_no_training_data(tmp_path, sample):
-    import shutil
-
-    for sub in ("layouts", "models"):
-        shutil.copytree(SPECS / sub, tmp_path / sub)
-    shutil.copy(SPECS / "waypoint-nav-studio.yaml", tmp_path)
+    spec = _copied_studio(tmp_path)
     path = tmp_path / "models" / "waypoint_nav_augmented.json"
     record = json.loads(path.read_text())
     record["layout"], record["coverage_sample"] = ["lab.yaml"], sample
     path.write_text(json.dumps(record))
-    variant = load_spec(tmp_path / "waypoint-nav-studio.yaml").variants["nominal"]
+    assert _training_data(spec) is None
+
+
+def _copied_studio(tmp_path):
+    """The studio spec with its layouts and models copied under tmp_path, to be changed there."""
+    for sub in ("layouts", "models"):
+        shutil.copytree(SPECS / sub, tmp_path / sub)
+    shutil.copy(SPECS / "waypoint-nav-studio.yaml", tmp_path)
+    return tmp_path / "waypoint-nav-studio.yaml"
+
+
+def _training_data(spec):
+    variant = load_spec(spec).variants["nominal"]
     policy = variant.policy.create(variant.system)
     try:
-        assert policy.training_data() is None
+        return policy.training_data()
     finally:
         policy.close()
